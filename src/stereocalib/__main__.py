@@ -1,0 +1,5 @@
+import sys
+
+from stereocalib.cli import main
+
+sys.exit(main())

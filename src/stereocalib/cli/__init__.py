@@ -1,0 +1,56 @@
+"""The `stereocalib` command line: one module per subcommand, each with ``register(subparsers)``.
+
+Every subcommand module defines ``register(subparsers)`` which adds its parser and sets ``func`` (called
+with the parsed args, returning an exit code). User errors (:class:`StereocalibError`, unreadable files)
+print one line on stderr and exit with code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from stereocalib import __version__
+from stereocalib.errors import StereocalibError
+
+#: Subcommands in help order; each is the module ``stereocalib.cli.<name>``.
+SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="stereocalib",
+        description="Targetless stereo rig calibration from the images alone.",
+    )
+    parser.add_argument("--version", action="version", version=f"stereocalib {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"stereocalib.cli.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"stereocalib.cli.{name}":
+                raise
+            continue  # not built yet (see the issue tracker); no placeholder output
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except StereocalibError as e:
+        print(f"stereocalib {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"stereocalib {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sample dictionaries shared by every dataset (synthetic and real) and the trainer."""
