@@ -1,0 +1,127 @@
+"""Evaluation figures: predicted-vs-true scatter, error histograms, HFoV accuracy curves, label box plots.
+
+Inputs are plain arrays in real units (px, m, rad); angles are shown in degrees. Every figure is written
+atomically (temp file, then rename) as PNG.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from stereocalib.atomic import atomic_open  # noqa: E402
+from stereocalib.params import ANGLES, UNITS  # noqa: E402
+
+
+def _display(name: str, values: np.ndarray) -> tuple[np.ndarray, str]:
+    values = np.asarray(values, dtype=np.float64)
+    return (np.degrees(values), "deg") if name in ANGLES else (values, UNITS.get(name, ""))
+
+
+def _grid(n: int) -> tuple[plt.Figure, np.ndarray]:
+    cols = min(5, n)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.0 * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.axis("off")
+    return fig, axes.flat
+
+
+def save_figure(fig: plt.Figure, path: str | os.PathLike, dpi: int = 110) -> None:
+    """Write a figure as PNG atomically and close it."""
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
+    plt.close(fig)
+
+
+def scatter_pred_vs_true(
+    y_true: Mapping[str, np.ndarray], y_pred: Mapping[str, np.ndarray], path: str | os.PathLike, title: str = ""
+) -> None:
+    """One panel per parameter: prediction against ground truth with the identity line."""
+    names = [n for n in y_true if n in y_pred and np.isfinite(np.asarray(y_true[n], float)).any()]
+    fig, axes = _grid(len(names))
+    for ax, name in zip(axes, names):
+        t, unit = _display(name, y_true[name])
+        p, _ = _display(name, y_pred[name])
+        ok = np.isfinite(t) & np.isfinite(p)
+        ax.scatter(t[ok], p[ok], s=4, alpha=0.4, linewidths=0)
+        lo, hi = np.nanmin(np.r_[t[ok], p[ok]]), np.nanmax(np.r_[t[ok], p[ok]])
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.set_title(f"{name} [{unit}]", fontsize=9)
+        ax.set_xlabel("true", fontsize=8)
+        ax.set_ylabel("predicted", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    save_figure(fig, path)
+
+
+def error_histograms(
+    y_true: Mapping[str, np.ndarray], y_pred: Mapping[str, np.ndarray], path: str | os.PathLike, title: str = ""
+) -> None:
+    """One histogram per parameter of the signed error (prediction - truth), with its median and MAE."""
+    names = [n for n in y_true if n in y_pred and np.isfinite(np.asarray(y_true[n], float)).any()]
+    fig, axes = _grid(len(names))
+    for ax, name in zip(axes, names):
+        t, unit = _display(name, y_true[name])
+        p, _ = _display(name, y_pred[name])
+        err = (p - t)[np.isfinite(p - t)]
+        ax.hist(err, bins=40, color="tab:blue", alpha=0.8)
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_title(f"{name}: MAE {np.abs(err).mean():.3g} {unit}", fontsize=9)
+        ax.set_xlabel(f"error [{unit}]", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    save_figure(fig, path)
+
+
+def hfov_accuracy_curve(
+    errors_deg: Mapping[str, np.ndarray], path: str | os.PathLike, max_deg: float = 10.0, title: str = ""
+) -> None:
+    """Fraction of samples with HFoV error <= t, for t in [0, max_deg] degrees, one line per method."""
+    fig, ax = plt.subplots(figsize=(5.5, 4.0))
+    t = np.linspace(0.0, max_deg, 201)
+    for name, err in errors_deg.items():
+        err = np.asarray(err, dtype=np.float64)
+        err = err[np.isfinite(err)]
+        ax.plot(t, (err[None, :] <= t[:, None]).mean(axis=1) if err.size else np.zeros_like(t), label=name)
+    ax.set_xlabel("HFoV error threshold [deg]")
+    ax.set_ylabel("fraction within threshold")
+    ax.set_xlim(0, max_deg)
+    ax.set_ylim(0, 1.01)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "HFoV accuracy", fontsize=10)
+    save_figure(fig, path)
+
+
+def parameter_boxplots(
+    labels: Mapping[str, Mapping[str, np.ndarray]], names: Sequence[str], path: str | os.PathLike, title: str = ""
+) -> None:
+    """The paper's box-plot figure: per parameter, one box per dataset (``labels[dataset][param]``)."""
+    fig, axes = _grid(len(names))
+    for ax, name in zip(axes, names):
+        data, ticks = [], []
+        unit = ""
+        for dataset, cols in labels.items():
+            if name not in cols:
+                continue
+            values, unit = _display(name, cols[name])
+            values = values[np.isfinite(values)]
+            if values.size:
+                data.append(values)
+                ticks.append(dataset)
+        if data:
+            ax.boxplot(data, showfliers=False)
+            ax.set_xticks(range(1, len(ticks) + 1), ticks, rotation=30, fontsize=7)
+        ax.set_title(f"{name} [{unit}]", fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    save_figure(fig, path)
