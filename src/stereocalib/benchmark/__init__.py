@@ -1,0 +1,1 @@
+"""The paper's benchmark, reproduced and extended: protocols, the resumable cell runner, and the tables."""

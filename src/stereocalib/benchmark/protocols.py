@@ -1,0 +1,87 @@
+"""Benchmark protocols (DESIGN section 6) and the two run sizes.
+
+A protocol fixes the data (preset, split protocol, towns) and how the test pairs are shown to the model;
+a size fixes how much data, which backbone and how many epochs. Several protocols share one generated
+dataset when their preset and split protocol agree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: Methods in the paper's table order, then ours.
+PAPER_METHODS = (
+    "average",
+    "deep-homo",
+    "deep-calib",
+    "mn-baseline",
+    "mn-cpl-u",
+    "mn-cpl-a",
+    "sn-baseline",
+    "sn-cpl-u",
+    "sn-cpl-a",
+)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One benchmark protocol: which data, which split, extra train/evaluate options."""
+
+    name: str
+    preset: str
+    split: str
+    description: str
+    paper_data: str | None = None  # the paper's table this protocol sits beside (paper.TABLES key)
+    train_args: tuple[str, ...] = ()
+    eval_args: tuple[str, ...] = ()
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    p.name: p
+    for p in (
+        Protocol(
+            "cvgl-frames",
+            "cvgl",
+            "frames",
+            "cvgl preset (2 towns x 25 rigs, CVGL labels), the paper's random-frame split",
+            paper_data="cvgl",
+        ),
+        Protocol("driving-episodes", "driving", "episodes", "driving preset, test rigs never seen in training"),
+        Protocol(
+            "cross-town",
+            "driving",
+            "episodes",
+            "driving preset, trained on town 1, tested on town 2",
+            train_args=("--towns", "1"),
+            eval_args=("--towns", "2"),
+        ),
+        Protocol(
+            "synth-right",
+            "driving",
+            "episodes",
+            "driving preset; test right views synthesised from the left image and its disparity "
+            "(the paper's real-data protocol)",
+            eval_args=("--synth-right",),
+        ),
+    )
+}
+
+
+@dataclass(frozen=True)
+class RunSize:
+    """How big a benchmark run is: pairs generated per dataset, image size, backbone, epochs."""
+
+    name: str
+    pairs: int
+    size: dict[str, str] = field(default_factory=dict)  # preset -> "WxH" (empty: the preset's default)
+    backbone: str = "small"
+    max_epochs: int = 20
+    batch_size: int = 32
+
+
+SIZES: dict[str, RunSize] = {
+    # `--quick`: every method on every chosen protocol in about 15 minutes on 2 cores.
+    "quick": RunSize("quick", pairs=400, size={"driving": "96x48", "cvgl": "64x64"}, max_epochs=2),
+    # The committed run: sized to finish within a few hours on 2 cores in the background.
+    "full": RunSize("full", pairs=6000, size={"driving": "224x112", "cvgl": "112x112"}, max_epochs=20),
+}

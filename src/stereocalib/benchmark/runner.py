@@ -1,0 +1,170 @@
+"""The resumable benchmark runner: generate (or reuse) each dataset, train each method, evaluate each cell.
+
+Every step is a `stereocalib` subprocess, so a crash in one cell does not end the run, and every step
+resumes: `generate` continues a dataset, `train --resume` continues from ``last.ckpt``, and a cell whose
+``metrics.json`` exists for this run size is skipped. Protocols whose training data and options agree share
+one trained model (e.g. `driving-episodes` and `synth-right` differ only at test time).
+Layout: ``<work>/data/<preset>-<split>-<size>/``, ``<work>/runs/<size>/<train-key>/<method>/``,
+``<results>/<protocol>/<method>/{metrics.json, cell.json}``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from stereocalib.atomic import atomic_write_text
+from stereocalib.benchmark.protocols import Protocol, RunSize
+from stereocalib.errors import StereocalibError
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "stereocalib", *args]
+
+
+class BenchmarkRunner:
+    """Runs (protocol x method) cells for one run size; see the module docstring for the layout."""
+
+    def __init__(
+        self,
+        size: RunSize,
+        results: Path,
+        work: Path,
+        configs: Path,
+        seed: int = 0,
+        workers: int = 1,
+        log: Callable[[str], None] = print,
+    ) -> None:
+        self.size, self.results, self.work, self.configs = size, Path(results), Path(work), Path(configs)
+        self.seed, self.workers, self.log = seed, workers, log
+
+    # --- steps ---------------------------------------------------------------------------------------
+    def _run(self, cmd: list[str], logfile: Path) -> None:
+        logfile.parent.mkdir(parents=True, exist_ok=True)
+        self.log("  $ " + " ".join(cmd[2:] if cmd[:2] == [sys.executable, "-m"] else cmd))
+        with open(logfile, "a", encoding="utf-8") as fh:
+            fh.write(f"\n$ {' '.join(cmd)}\n")
+            fh.flush()
+            code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT)
+        if code != 0:
+            tail = logfile.read_text(encoding="utf-8").strip().splitlines()[-1:] or [""]
+            raise StereocalibError(f"step failed (exit {code}): {tail[0]} (full log: {logfile})")
+
+    def dataset(self, protocol: Protocol) -> Path:
+        """Generate (or resume) the protocol's dataset; return its folder."""
+        size = self.size.size.get(protocol.preset)
+        folder = self.work / "data" / f"{protocol.preset}-{protocol.split}-{self.size.name}"
+        cmd = _cli(
+            "generate",
+            "--preset",
+            protocol.preset,
+            "--pairs",
+            str(self.size.pairs),
+            "--seed",
+            str(self.seed),
+            "--split",
+            protocol.split,
+            "--workers",
+            str(self.workers),
+            "--out",
+            str(folder),
+            "--quiet",
+        )
+        if size:
+            cmd += ["--size", size]
+        self._run(cmd, self.work / "logs" / f"generate-{folder.name}.log")
+        return folder
+
+    def train_key(self, protocol: Protocol) -> str:
+        return "-".join([protocol.preset, protocol.split, *(a.strip("-") for a in protocol.train_args)])
+
+    def train(self, protocol: Protocol, method: str, data: Path) -> tuple[Path, list[str]]:
+        """Train (or resume, or reuse) the method for the protocol; return the run folder and the command."""
+        config = self.configs / f"{method}.yaml"
+        if not config.is_file():
+            raise StereocalibError(f"{config}: no config for method '{method}'")
+        run = self.work / "runs" / self.size.name / self.train_key(protocol) / method
+        cmd = _cli(
+            "train",
+            "--config",
+            str(config),
+            "--data",
+            str(data),
+            "--out",
+            str(run),
+            "--backbone",
+            self.size.backbone,
+            "--max-epochs",
+            str(self.size.max_epochs),
+            "--batch-size",
+            str(self.size.batch_size),
+            "--split",
+            protocol.split,
+            "--seed",
+            str(self.seed),
+            *protocol.train_args,
+        )
+        if not (run / "done").exists():
+            self._run(cmd + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{method}.log")
+            atomic_write_text(run / "done", time.strftime("%Y-%m-%d %H:%M:%S\n"))
+        else:
+            self.log(f"  reusing trained model {run}")
+        return run, cmd
+
+    def cell(self, protocol: Protocol, method: str) -> Path:
+        """Run one (protocol, method) cell unless its results for this size exist; return its folder."""
+        out = self.results / protocol.name / method
+        info = out / "cell.json"
+        if (out / "metrics.json").exists() and info.exists():
+            if json.loads(info.read_text()).get("size") == self.size.name:
+                self.log(f"[{protocol.name} / {method}] done, skipping")
+                return out
+        self.log(f"[{protocol.name} / {method}]")
+        t0 = time.time()
+        data = self.dataset(protocol)
+        run, train_cmd = self.train(protocol, method, data)
+        eval_cmd = _cli(
+            "evaluate",
+            "--checkpoint",
+            str(run / "best.ckpt"),
+            "--data",
+            str(data),
+            "--split",
+            "test",
+            "--out",
+            str(out),
+            *protocol.eval_args,
+        )
+        self._run(eval_cmd, self.work / "logs" / f"evaluate-{protocol.name}-{method}.log")
+        record = {
+            "protocol": protocol.name,
+            "description": protocol.description,
+            "method": method,
+            "size": self.size.name,
+            "pairs": self.size.pairs,
+            "image_size": self.size.size.get(protocol.preset),
+            "backbone": self.size.backbone,
+            "max_epochs": self.size.max_epochs,
+            "seed": self.seed,
+            "config": (self.configs / f"{method}.yaml").read_text(encoding="utf-8"),
+            "commands": [" ".join(["stereocalib", *c[3:]]) for c in (train_cmd, eval_cmd)],
+            "seconds": round(time.time() - t0, 1),
+        }
+        atomic_write_text(info, json.dumps(record, indent=2) + "\n")
+        return out
+
+    def run(self, protocols: Sequence[Protocol], methods: Sequence[str]) -> list[str]:
+        """All cells; a failing cell is reported and the run goes on. Returns the failures."""
+        failures = []
+        for protocol in protocols:
+            for method in methods:
+                try:
+                    self.cell(protocol, method)
+                except StereocalibError as e:
+                    self.log(f"[{protocol.name} / {method}] FAILED: {e}")
+                    failures.append(f"{protocol.name}/{method}: {e}")
+        return failures

@@ -1,0 +1,77 @@
+"""`stereocalib benchmark`: every method on every protocol, resumable, with the paper's tables."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from stereocalib.benchmark.protocols import PAPER_METHODS, PROTOCOLS, SIZES
+from stereocalib.benchmark.runner import BenchmarkRunner
+from stereocalib.benchmark.tables import write_tables
+from stereocalib.errors import StereocalibError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "benchmark",
+        help="train and evaluate every method on the benchmark protocols",
+        description="Generate (or reuse) the datasets, train every method, evaluate every cell and "
+        "write the tables. Resumable: rerun the same command to continue.",
+    )
+    p.add_argument("--quick", action="store_true", help="small run (~15 min on 2 cores) into benchmarks/quick/")
+    p.add_argument(
+        "--protocols",
+        default="cvgl-frames,driving-episodes",
+        help=f"comma-separated, from {', '.join(PROTOCOLS)} (default cvgl-frames,driving-episodes)",
+    )
+    p.add_argument("--methods", default=",".join(PAPER_METHODS), help="comma-separated methods (default: all nine)")
+    p.add_argument("--pairs", type=int, help="override the pairs per dataset of the run size")
+    p.add_argument("--max-epochs", type=int, help="override the epochs of the run size")
+    p.add_argument("--backbone", help="override the backbone of the run size")
+    p.add_argument(
+        "--results", type=Path, help="results folder (default benchmarks/results, quick: benchmarks/quick/results)"
+    )
+    p.add_argument(
+        "--work", type=Path, help="datasets and runs (default benchmarks/work, quick: benchmarks/quick/work)"
+    )
+    p.add_argument("--configs", type=Path, default=Path("configs"), help="folder of method configs (default configs)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    size = SIZES["quick" if args.quick else "full"]
+    overrides = {
+        k: v
+        for k, v in (("pairs", args.pairs), ("max_epochs", args.max_epochs), ("backbone", args.backbone))
+        if v is not None
+    }
+    if overrides:
+        from dataclasses import replace
+
+        size = replace(size, **overrides)
+    protocols = [p.strip() for p in args.protocols.split(",") if p.strip()]
+    unknown = [p for p in protocols if p not in PROTOCOLS]
+    if unknown:
+        raise StereocalibError(f"unknown protocol(s) {', '.join(unknown)}; choose from {', '.join(PROTOCOLS)}")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    missing = [m for m in methods if not (args.configs / f"{m}.yaml").is_file()]
+    if missing:
+        raise StereocalibError(f"no config for {', '.join(missing)} in {args.configs}/ (run from the checkout?)")
+    base = Path("benchmarks/quick") if args.quick else Path("benchmarks")
+    results = args.results or base / "results"
+    runner = BenchmarkRunner(
+        size,
+        results,
+        args.work or base / "work",
+        args.configs,
+        args.seed,
+        args.workers,
+        log=lambda s: print(s, file=sys.stderr, flush=True),
+    )
+    failures = runner.run([PROTOCOLS[p] for p in protocols], methods)
+    print(f"tables: {write_tables(results)}", file=sys.stderr)
+    if failures:
+        raise StereocalibError(f"{len(failures)} cell(s) failed: {'; '.join(failures)}")
+    return 0
