@@ -1,0 +1,215 @@
+"""Ground-plane fit of a rectified disparity map -> the left camera's pitch, roll and height tz.
+
+Frames (DESIGN section 1): camera x forward (optical axis), y left, z up; R = Rz(yaw) Ry(pitch) Rx(roll) maps
+camera to vehicle, ground at Z = 0. A camera point p lies on the ground when e_z . (R p + t) = 0, i.e.
+n . p + tz = 0 with the up normal in camera coordinates n = R^T e_z (the third row of R):
+
+    n = (-sin(pitch), cos(pitch) sin(roll), cos(pitch) cos(roll)),  so  pitch = -asin(n_x),
+    roll = atan2(n_y, n_z),  tz = the plane's distance below the camera.  Yaw (and tx, ty) are unobservable.
+
+Back-projecting (u, v, d) with the current fx, fy, u0, v0, baseline b gives p = (fx b / d) r with
+r = (1, -a, -c), a = (u - u0) / fx, c = (v - v0) / fy, so the ground is the plane in (a, c, d) space
+
+    d = k0 + k1 a + k2 c,   (k0, k1, k2) = fx b (-m_x, m_y, m_z),   m = n / tz,
+
+which is what RANSAC and the least-squares refit fit: disparity noise is roughly uniform in pixels, so the
+residual there is the right one to threshold (a metric one over-weights far points). Every plane hypothesis
+whose normal lies more than ``max_tilt`` from the prior's up direction is rejected ("upright camera" prior),
+so a facade cannot win. The metric residual (m) of the inlier points is reported beside the pixel one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stereocalib.rig import StereoRig
+
+#: Model error added (in quadrature) to the fit's statistical sigma: roads are not exact planes.
+MODEL_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radians(0.2), "tz": 0.02}
+
+
+def up_normal(pitch: float, roll: float) -> np.ndarray:
+    """The vehicle's up direction in camera coordinates, n = R^T e_z (unit; yaw-free)."""
+    cp = math.cos(pitch)
+    return np.array([-math.sin(pitch), cp * math.sin(roll), cp * math.cos(roll)])
+
+
+def pose_from_normal(n: np.ndarray) -> tuple[float, float]:
+    """(pitch, roll) in rad of the camera whose up direction in camera coordinates is ``n`` (any length)."""
+    n = np.asarray(n, dtype=np.float64) / np.linalg.norm(n)
+    return -math.asin(float(np.clip(n[0], -1.0, 1.0))), math.atan2(float(n[1]), float(n[2]))
+
+
+def plane_from_coefficients(k: np.ndarray, fx: float, baseline: float) -> tuple[np.ndarray, np.ndarray]:
+    """Disparity-plane coefficients (..., 3) -> (up normal (..., 3), height (...)) in the camera frame."""
+    k = np.asarray(k, dtype=np.float64)
+    m = np.stack([-k[..., 0], k[..., 1], k[..., 2]], axis=-1) / (fx * baseline)
+    norm = np.linalg.norm(m, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return m / norm[..., None], 1.0 / norm
+
+
+def _pose_of(k: np.ndarray, fx: float, baseline: float) -> np.ndarray:
+    n, h = plane_from_coefficients(k, fx, baseline)
+    return np.array([*pose_from_normal(n), h])
+
+
+@dataclass(frozen=True)
+class GroundEstimate:
+    """Result of :func:`fit_ground`. Angles in rad, tz and residual in m; the prior's values if not reliable.
+
+    inlier_ratio: inliers / valid points in the ground region; residual: RMS point-to-plane distance of the
+    inliers (m); residual_px: RMS disparity residual (px); n_points: valid points in the region; sigma:
+    1-sigma of pitch, roll, tz (from the fit's covariance plus :data:`MODEL_SIGMA`; NaN if not reliable);
+    reason: why the fit is not reliable ("" if it is); inliers: HxW mask of the ground inliers (None if not
+    reliable).
+    """
+
+    pitch: float
+    roll: float
+    tz: float
+    reliable: bool
+    reason: str
+    inlier_ratio: float = float("nan")
+    residual: float = float("nan")
+    residual_px: float = float("nan")
+    n_points: int = 0
+    n_inliers: int = 0
+    sigma: dict[str, float] = field(default_factory=lambda: dict.fromkeys(MODEL_SIGMA, float("nan")))
+    inliers: np.ndarray | None = field(default=None, compare=False, repr=False)
+
+    def values(self) -> dict[str, float]:
+        return {"pitch": self.pitch, "roll": self.roll, "tz": self.tz}
+
+
+def _fallback(prior: StereoRig, reason: str, **stats) -> GroundEstimate:
+    return GroundEstimate(prior.pitch, prior.roll, prior.tz, reliable=False, reason=reason, **stats)
+
+
+def _finite_or_zero(x: float) -> float:
+    return x if math.isfinite(x) else 0.0
+
+
+def _inlier_mask(k: np.ndarray, A: np.ndarray, d: np.ndarray, tol_px: float, tol_rel: float) -> np.ndarray:
+    """(H, 3) hypotheses x (N, 3) design -> (H, N) inlier masks; tolerance tol_px + tol_rel * model."""
+    model = k @ A.T
+    return np.abs(d - model) <= tol_px + tol_rel * np.abs(model)
+
+
+def fit_ground(
+    disparity: np.ndarray,
+    rig: StereoRig,
+    *,
+    max_tilt_deg: float = 15.0,
+    horizon_margin: float = 0.05,
+    tol_px: float = 0.5,
+    tol_rel: float = 0.01,
+    min_tol_px: float = 0.05,
+    iterations: int = 300,
+    sample_size: int = 4000,
+    min_points: int = 300,
+    min_inliers: int = 200,
+    min_inlier_ratio: float = 0.3,
+    max_height: float = 10.0,
+    max_sigma_pitch_deg: float = 2.0,
+    correlated_pixels: float = 25.0,
+    seed: int = 0,
+) -> GroundEstimate:
+    """RANSAC ground plane of a disparity map (px, HxW, NaN invalid) with ``rig``'s fx, fy, u0, v0, baseline.
+
+    ``rig``'s pitch and roll (0 where NaN) are the upright prior and place the ground region: the rows more
+    than ``horizon_margin`` * H below its horizon. Hypotheses tilted more than ``max_tilt_deg`` from the
+    prior's up direction, or more than ``max_height`` m below the camera, are rejected. Inliers are within
+    ``tol_px`` + ``tol_rel`` * d of the plane, a tolerance the least-squares refits shrink towards 3 robust
+    sigmas of their residual (not below ``min_tol_px``), so points where another surface meets the ground
+    do not tilt the fit. The covariance of the least-squares refit is inflated by
+    ``correlated_pixels`` (matching windows make neighbouring disparities dependent). Weak evidence (few
+    points or inliers, low inlier ratio, no upright plane, sigma(pitch) over ``max_sigma_pitch_deg``) returns
+    the prior's pitch, roll and tz with ``reliable`` False and the reason.
+    """
+    disparity = np.asarray(disparity, dtype=np.float64)
+    H, W = disparity.shape
+    fx, fy, u0, v0, b = rig.fx, rig.fy, rig.u0, rig.v0, rig.baseline
+    pitch0, roll0 = _finite_or_zero(rig.pitch), _finite_or_zero(rig.roll)
+    up0 = up_normal(pitch0, roll0)
+    cos_tilt = math.cos(math.radians(max_tilt_deg))
+
+    v_horizon = v0 - fy * math.tan(pitch0)
+    row0 = int(min(H, max(0, math.ceil(v_horizon + horizon_margin * H))))
+    vv, uu = np.mgrid[row0:H, 0:W]
+    d = disparity[row0:H]
+    valid = np.isfinite(d) & (d > 0)
+    n_points = int(valid.sum())
+    if n_points < min_points:
+        return _fallback(rig, f"too few valid disparities below the horizon ({n_points} < "
+                         f"{min_points}): no textured ground visible", n_points=n_points)
+    a = (uu[valid] - u0) / fx
+    c = (vv[valid] - v0) / fy
+    dv = d[valid]
+    A = np.stack([np.ones_like(a), a, c], axis=-1)
+
+    rng = np.random.default_rng(seed)
+    sub = rng.choice(n_points, size=min(sample_size, n_points), replace=False)
+    triples = rng.integers(0, len(sub), size=(iterations, 3))
+    As, ds = A[sub][triples], dv[sub][triples]
+    det = np.linalg.det(As)
+    good = np.abs(det) > 1e-9
+    k = np.linalg.solve(As[good], ds[good][..., None])[..., 0]
+    normals, heights = plane_from_coefficients(k, fx, b)
+    upright = (normals @ up0 >= cos_tilt) & (heights > 0) & (heights <= max_height)
+    if not upright.any():
+        return _fallback(rig, f"no plane within {max_tilt_deg:g} deg of the upright prior: no ground visible",
+                         n_points=n_points)
+    k = k[upright]
+    scores = _inlier_mask(k, A[sub], dv[sub], tol_px, tol_rel).sum(axis=1)
+    best = k[int(np.argmax(scores))]
+
+    inl = _inlier_mask(best[None], A, dv, tol_px, tol_rel)[0]
+    for _ in range(5):  # least-squares refit on the inliers; tighten the tolerance to the measured noise
+        if inl.sum() < 3:
+            break
+        best = np.linalg.lstsq(A[inl], dv[inl], rcond=None)[0]
+        robust_sigma = 1.4826 * float(np.median(np.abs(dv[inl] - A[inl] @ best)))
+        scale = min(1.0, max(3.0 * robust_sigma / tol_px, min_tol_px / tol_px))
+        inl = _inlier_mask(best[None], A, dv, scale * tol_px, scale * tol_rel)[0]
+    n_inliers = int(inl.sum())
+    ratio = n_inliers / n_points
+    if n_inliers < max(min_inliers, 4) or np.linalg.matrix_rank(A[inl]) < 3:
+        return _fallback(rig, f"too few ground inliers ({n_inliers}, need {min_inliers} not on one line)",
+                         n_points=n_points, n_inliers=n_inliers, inlier_ratio=ratio)
+
+    normal, height = plane_from_coefficients(best, fx, b)
+    pitch, roll = pose_from_normal(normal)
+    res_px = dv[inl] - A[inl] @ best
+    pts = (fx * b / dv[inl])[:, None] * np.stack([np.ones(n_inliers), -a[inl], -c[inl]], axis=-1)
+    stats = {
+        "n_points": n_points, "n_inliers": n_inliers, "inlier_ratio": ratio,
+        "residual_px": float(np.sqrt(np.mean(res_px**2))),
+        "residual": float(np.sqrt(np.mean((pts @ normal + height) ** 2))),
+    }
+
+    # Covariance of the coefficients, propagated to (pitch, roll, tz) by central differences.
+    var = float(res_px @ res_px) / max(n_inliers - 3, 1) * correlated_pixels
+    cov_k = var * np.linalg.inv(A[inl].T @ A[inl])
+    steps = 1e-6 * (np.abs(best) + 1.0)
+    J = np.stack([(_pose_of(best + s * e, fx, b) - _pose_of(best - s * e, fx, b)) / (2 * s)
+                  for s, e in zip(steps, np.eye(3))], axis=-1)
+    stat = np.sqrt(np.diag(J @ cov_k @ J.T))
+    sigma = {name: float(math.hypot(s, MODEL_SIGMA[name])) for name, s in zip(("pitch", "roll", "tz"), stat)}
+
+    if normal @ up0 < cos_tilt or not 0 < height <= max_height:
+        return _fallback(rig, f"refitted plane leaves the upright prior or lies {height:.1f} m below the camera",
+                         **stats)
+    if ratio < min_inlier_ratio:
+        return _fallback(rig, f"low ground inlier ratio ({ratio:.2f} < {min_inlier_ratio:g})", **stats)
+    if sigma["pitch"] > math.radians(max_sigma_pitch_deg):
+        return _fallback(rig, f"ground fit poorly conditioned (sigma pitch {math.degrees(sigma['pitch']):.2f} "
+                         f"deg > {max_sigma_pitch_deg:g})", **stats)
+    mask = np.zeros((H, W), dtype=bool)
+    rows, cols = vv[valid][inl], uu[valid][inl]
+    mask[rows, cols] = True
+    return GroundEstimate(pitch, roll, float(height), reliable=True, reason="", sigma=sigma, inliers=mask,
+                          **stats)

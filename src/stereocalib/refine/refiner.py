@@ -1,0 +1,146 @@
+"""`refine`: improve a prior calibration (a network's prediction or a given one) with the pair's own geometry.
+
+Rectified pair: SGBM disparity -> RANSAC ground plane -> pitch, roll, tz, fused with the prior by their
+uncertainties (intrinsics, baseline, tx, ty and yaw are unobservable from the plane and kept). Unrectified
+pair: essential matrix -> the right camera's rotation and translation direction in the left camera's frame,
+reported in ``rig.extra["right_camera"]`` (pitch, yaw, roll in rad; tx, ty, tz in m, scaled by the prior
+baseline). Whenever the evidence is weak the prior is kept and a warning says why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stereocalib.errors import StereocalibError
+from stereocalib.params import RIG_FIELDS
+from stereocalib.refine.essential import estimate_relative_pose
+from stereocalib.refine.fusion import fuse
+from stereocalib.refine.ground import fit_ground
+from stereocalib.refine.stereo import as_uint8, compute_disparity, max_disparity_from_rig
+from stereocalib.rig import StereoRig
+
+GROUND_PARAMS: tuple[str, ...] = ("pitch", "roll", "tz")
+NEEDED: tuple[str, ...] = ("fx", "fy", "u0", "v0", "baseline")
+
+
+@dataclass
+class RefineResult:
+    """Refined rig (the caller's resolution), 1-sigma per rig field (section-1 units, NaN where unknown),
+    diagnostics (plain values: fit statistics, timings, the disparity proxy), warnings (one line each) and
+    the dense disparity map used (px, NaN invalid; None for an unrectified pair)."""
+
+    rig: StereoRig
+    sigma: dict[str, float]
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    disparity: np.ndarray | None = field(default=None, repr=False)
+
+
+def disparity_proxy(disparity: np.ndarray, u_ref: float, v_ref: float, radius: int = 2) -> float:
+    """The paper's proxy variable from real matching: median valid disparity (px) in the (2r+1)^2 patch
+    centred on the reference pixel (u_ref, v_ref); NaN if the patch has no valid disparity."""
+    H, W = disparity.shape
+    u, v = int(round(u_ref)), int(round(v_ref))
+    patch = disparity[max(0, v - radius): min(H, v + radius + 1), max(0, u - radius): min(W, u + radius + 1)]
+    good = patch[np.isfinite(patch) & (patch > 0)]
+    return float(np.median(good)) if good.size else math.nan
+
+
+def _check_inputs(left, right, prior: StereoRig) -> tuple[np.ndarray, np.ndarray]:
+    missing = [k for k in NEEDED if not (math.isfinite(getattr(prior, k)) and getattr(prior, k) > 0)]
+    if missing:
+        raise StereocalibError(f"refine needs a prior with positive {', '.join(missing)}; pass a calibration "
+                               "or a network prediction that gives them")
+    left, right = as_uint8(left), as_uint8(right)
+    if left.shape != right.shape:
+        raise StereocalibError(f"left and right images differ in size ({left.shape[1]}x{left.shape[0]} vs "
+                               f"{right.shape[1]}x{right.shape[0]}); pass the two views of one pair")
+    return left, right
+
+
+def _refine_ground(left, right, prior: StereoRig, prior_sigma: dict[str, float], ref, min_depth: float,
+                   upsample: bool | None, ground_options: dict[str, Any] | None):
+    """Disparity, ground fit and fusion -> (pose values, sigmas, disparity map, diagnostics, warnings)."""
+    t0 = time.perf_counter()
+    disparity = compute_disparity(left, right, max_disparity=max_disparity_from_rig(prior, min_depth),
+                                  upsample=upsample)
+    t1 = time.perf_counter()
+    ground = fit_ground(disparity, prior, **(ground_options or {}))
+    diagnostics: dict[str, Any] = dict(
+        seconds_matching=t1 - t0, seconds_ground=time.perf_counter() - t1,
+        valid_fraction=float(np.isfinite(disparity).mean()),
+        ground={"reliable": ground.reliable, "reason": ground.reason, "pitch": ground.pitch, "roll": ground.roll,
+                "tz": ground.tz, "inlier_ratio": ground.inlier_ratio, "residual_m": ground.residual,
+                "residual_px": ground.residual_px, "n_points": ground.n_points, "n_inliers": ground.n_inliers,
+                "sigma": dict(ground.sigma)},
+    )
+    if ref is not None:
+        diagnostics["disparity"] = disparity_proxy(disparity, *ref)
+    prior_pose = {k: getattr(prior, k) for k in GROUND_PARAMS}
+    if not ground.reliable:
+        warning = f"ground-plane fit not used ({ground.reason}); pitch, roll and tz kept from the prior"
+        return prior_pose, {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}, disparity, diagnostics, [
+            warning]
+    values, sigma = fuse(prior_pose, prior_sigma, ground.values(), ground.sigma)
+    return values, sigma, disparity, diagnostics, []
+
+
+def refine(
+    left,
+    right,
+    prior: StereoRig,
+    prior_sigma: dict[str, float] | None = None,
+    rectified: bool = True,
+    *,
+    ref: tuple[float, float] | None = None,
+    min_depth: float = 3.0,
+    upsample: bool | None = None,
+    ground_options: dict[str, Any] | None = None,
+    feature_method: str = "sift",
+) -> RefineResult:
+    """Refine ``prior`` (at the images' resolution) with the pair's geometry.
+
+    left, right: uint8 HxW(x3) arrays, float arrays in [0, 1] or torch (C, H, W). prior_sigma: 1-sigma of
+    the prior's fields (section-1 units); a field without one is uninformative, so a reliable geometric fit
+    replaces it (the ``geometric`` setting: true intrinsics given, pose from geometry alone). ref: the
+    reference pixel (u, v) whose matched disparity goes to ``diagnostics["disparity"]``. min_depth (m) sets
+    the disparity search range fx * baseline / min_depth. ground_options: keywords of
+    :func:`stereocalib.refine.ground.fit_ground`.
+    """
+    left, right = _check_inputs(left, right, prior)
+    prior_sigma = dict(prior_sigma or {})
+    diagnostics: dict[str, Any] = {"rectified": rectified}
+    warnings: list[str] = []
+    disparity = None
+    changes: dict[str, float] = {}
+    sigma = {k: float(prior_sigma.get(k, math.nan)) for k in RIG_FIELDS}
+    extra = dict(prior.extra)
+    if rectified:
+        values, fused_sigma, disparity, diag, warns = _refine_ground(left, right, prior, prior_sigma, ref,
+                                                                     min_depth, upsample, ground_options)
+        changes.update(values)
+        sigma.update(fused_sigma)
+        diagnostics.update(diag)
+        warnings.extend(warns)
+    else:
+        t0 = time.perf_counter()
+        pose = estimate_relative_pose(left, right, prior, method=feature_method)
+        right_camera = {"pitch": pose.pitch, "yaw": pose.yaw, "roll": pose.roll,
+                        **dict(zip(("tx", "ty", "tz"), (float(x) for x in pose.translation)))}
+        diagnostics.update(seconds_matching=time.perf_counter() - t0, right_camera=right_camera,
+                           essential={"reliable": pose.reliable, "reason": pose.reason, "n_matches": pose.n_matches,
+                                      "n_inliers": pose.n_inliers, "sigma_angle": pose.sigma_angle})
+        if pose.reliable:
+            extra["right_camera"] = right_camera
+        else:
+            warnings.append(f"essential-matrix pose not used ({pose.reason}); the right camera is taken as "
+                            "rectified")
+        warnings.append("pitch, roll and tz kept from the prior: the ground-plane fit needs a rectified pair")
+    sigma = {k: (s if math.isfinite(s) else math.nan) for k, s in sigma.items()}
+    rig = StereoRig(**{**prior.to_dict(), **changes}, extra=extra)
+    return RefineResult(rig=rig, sigma=sigma, diagnostics=diagnostics, warnings=warnings, disparity=disparity)
