@@ -1,0 +1,64 @@
+"""`stereocalib generate`: render a synthetic stereo dataset folder (resumable, deterministic for any --workers).
+
+Example: ``stereocalib generate --preset driving --pairs 6000 --size 224x112 --seed 0 --workers 2 --out data/d``.
+Rerunning the same command continues an interrupted run; a folder holding another preset, seed, size, antialias
+or split protocol is refused.
+"""
+
+from __future__ import annotations
+
+import re
+
+from stereocalib.errors import StereocalibError
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "generate", help="render a synthetic stereo dataset (resumable)", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("--preset", default="driving", help="rig and scene preset (driving, cvgl); default driving")
+    p.add_argument("--pairs", required=True, help="number of stereo pairs")
+    p.add_argument("--size", default=None, help="image size WxH in px, e.g. 224x112 (default: the preset's)")
+    p.add_argument("--seed", default="0", help="random seed (default 0)")
+    p.add_argument("--workers", default="1", help="rendering processes (default 1)")
+    p.add_argument("--split", default="frames", help="split protocol: frames (paper) or episodes (default frames)")
+    p.add_argument("--antialias", default="2", help="supersampling factor per axis (default 2)")
+    p.add_argument("--out", required=True, help="dataset folder to create or resume")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H) in px."""
+    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not match or min(int(match[1]), int(match[2])) < 1:
+        raise StereocalibError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 224x112")
+    return int(match[1]), int(match[2])
+
+
+def _integer(text: str, option: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < minimum:
+        raise StereocalibError(f"{option} {text!r}: expected an integer >= {minimum}")
+    return value
+
+
+def run(args) -> int:
+    from stereocalib.synth.splits import check_protocol
+
+    options = {
+        "pairs": _integer(args.pairs, "--pairs", 1),
+        "seed": _integer(args.seed, "--seed", 0),
+        "size": parse_size(args.size) if args.size is not None else None,
+        "split": check_protocol(args.split),
+        "workers": _integer(args.workers, "--workers", 1),
+        "antialias": _integer(args.antialias, "--antialias", 1),
+    }
+    from stereocalib.synth.dataset import write_dataset
+
+    summary = write_dataset(args.out, preset=args.preset, progress=not args.quiet, **options)
+    print(summary.line())
+    return 0

@@ -1,0 +1,518 @@
+"""The on-disk synthetic dataset (DESIGN section 3): format, resumable deterministic writer, torch reader.
+
+One folder::
+
+    meta.json            format version, preset, seed, size, antialias, generator version, split protocol, pairs
+    labels.csv           one row per pair, sorted by id: LABEL_COLUMNS (floats written repr-exact)
+    left/ID.png          uint8 RGB
+    right/ID.png         uint8 RGB
+    disparity/ID.png     uint16, Cityscapes encoding p = round(256 d) + 1, d = (p - 1) / 256, 0 = invalid
+                         (65535 = saturated, read as invalid; see SATURATED)
+    camera/ID.json       Cityscapes camera JSON of the rig; its ``sample`` key holds the pair's labels row
+
+IDs are the pair index zero-padded to :data:`ID_DIGITS` digits. Every file is written atomically (temporary file,
+then rename) and the camera JSON last, so a pair is finished exactly when its four files exist; a killed run
+leaves no half file, and a rerun renders only the missing pairs and rebuilds ``labels.csv`` from the camera files.
+PNGs are written by Pillow at a fixed compression level without timestamps, so the same (preset, seed, size,
+antialias) gives byte-identical files for any number of workers; ``meta.json`` differs only in ``timings``.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from PIL import Image
+from torch.utils.data import Dataset
+from tqdm import tqdm
+
+from stereocalib import __version__
+from stereocalib.atomic import atomic_write_bytes, atomic_write_text
+from stereocalib.data.sample import make_sample
+from stereocalib.errors import StereocalibError
+from stereocalib.io import cityscapes
+from stereocalib.params import RIG_FIELDS
+from stereocalib.rig import StereoRig
+from stereocalib.synth.presets import get_preset
+from stereocalib.synth.splits import BLOCK, SHARES, SPLITS, assign_splits, check_protocol
+
+FORMAT = "stereocalib-synthetic"
+FORMAT_VERSION = 1
+ID_DIGITS = 6
+#: Disparity PNG: p = round(DISPARITY_SCALE * d) + 1 for valid d > 0, clipped to [1, SATURATED]; 0 = invalid.
+#: Valid disparities below 1/512 px (a point over 512 fx * baseline metres away) read back as 0, i.e. invalid.
+#: The top code SATURATED marks "at least DISPARITY_MAX + 1/256 px": such a pixel (the uint16 range clipped it)
+#: holds a lower bound, not a value, and reads back as invalid. The ``cvgl`` preset's huge offsets (|baseline| up
+#: to 168 m) saturate most of its map; its labels (labels.csv, camera JSON) are exact regardless.
+DISPARITY_SCALE = 256.0
+SATURATED = 65535
+DISPARITY_MAX = (SATURATED - 2) / DISPARITY_SCALE
+PNG_COMPRESS_LEVEL = 6
+#: Pairs per rendering task (one call of the render function).
+CHUNK = 16
+KINDS: tuple[str, ...] = ("left", "right", "disparity", "camera")
+LABEL_COLUMNS: tuple[str, ...] = (
+    ("id", "split", "episode", "frame", "town") + RIG_FIELDS + ("disparity", "u_ref", "v_ref")
+)
+#: meta.json fields that must agree between runs writing into one folder.
+IDENTITY = ("format", "format_version", "preset", "seed", "size", "antialias", "generator", "split")
+
+RenderFn = Callable[..., list]
+
+
+# --- format ---------------------------------------------------------------------------------------------------
+def pair_id(index: int) -> str:
+    """The file stem of pair ``index``: zero-padded decimal."""
+    return f"{index:0{ID_DIGITS}d}"
+
+
+def pair_paths(root: str | os.PathLike, pid: str) -> dict[str, Path]:
+    """Paths of the four files of pair ``pid`` (keys :data:`KINDS`)."""
+    root = Path(root)
+    return {kind: root / kind / f"{pid}{'.json' if kind == 'camera' else '.png'}" for kind in KINDS}
+
+
+def encode_disparity(disparity: np.ndarray) -> np.ndarray:
+    """Disparity [px] (H, W), NaN/0/negative invalid -> uint16 Cityscapes PNG values (see DISPARITY_SCALE)."""
+    d = np.asarray(disparity, dtype=np.float64)
+    valid = np.isfinite(d) & (d > 0)
+    p = np.clip(np.round(np.where(valid, d, 0.0) * DISPARITY_SCALE) + 1, 1, SATURATED)
+    return np.where(valid, p, 0).astype(np.uint16)
+
+
+def decode_disparity(p: np.ndarray) -> np.ndarray:
+    """uint16 Cityscapes PNG values -> disparity [px] float32, 0 where invalid (p = 0) or saturated."""
+    p = np.asarray(p).astype(np.float32)
+    valid = (p > 0) & (p < SATURATED)
+    return np.where(valid, (p - 1) / np.float32(DISPARITY_SCALE), np.float32(0)).astype(np.float32)
+
+
+def png_bytes(array: np.ndarray) -> bytes:
+    """Deterministic PNG bytes of a uint8 (H, W, 3) or uint16 (H, W) array (fixed compression, no metadata)."""
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(array)).save(buffer, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    return buffer.getvalue()
+
+
+def read_png(path: Path) -> np.ndarray:
+    try:
+        with Image.open(path) as image:
+            return np.array(image)
+    except FileNotFoundError:
+        raise StereocalibError(f"{path}: missing file of the synthetic dataset (regenerate it)") from None
+    except OSError as e:
+        raise StereocalibError(f"{path}: unreadable PNG ({e})") from None
+
+
+def _num(x: float) -> float | None:
+    return None if math.isnan(x) else float(x)
+
+
+def _csv_value(x: Any) -> str:
+    return repr(float(x)) if isinstance(x, float | np.floating) else str(x)
+
+
+# --- writer ---------------------------------------------------------------------------------------------------
+@dataclass
+class WriteSummary:
+    """What :func:`write_dataset` did: pairs in the folder, rendered now, already there, seconds, split counts."""
+
+    root: Path
+    pairs: int
+    rendered: int
+    skipped: int
+    seconds: float
+    splits: dict[str, int] = field(default_factory=dict)
+
+    def line(self) -> str:
+        rate = self.rendered / self.seconds if self.seconds > 0 else float("nan")
+        counts = ", ".join(f"{k} {v}" for k, v in self.splits.items())
+        return (
+            f"{self.root}: {self.pairs} pairs ({self.rendered} rendered, {self.skipped} already there) in "
+            f"{self.seconds:.1f} s ({rate:.1f} pairs/s); {counts}"
+        )
+
+
+def _default_render() -> RenderFn:
+    from stereocalib.synth.render import render_samples
+
+    return render_samples
+
+
+def _generator(render: RenderFn) -> dict[str, Any]:
+    module = sys.modules.get(getattr(render, "__module__", ""), None)
+    return {"stereocalib": __version__, "renderer": getattr(module, "RENDERER_VERSION", None)}
+
+
+def _label_row(index: int, split: str, sample) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "id": pair_id(index),
+        "split": split,
+        "episode": int(sample.episode),
+        "frame": int(sample.frame),
+        "town": int(sample.town),
+    }
+    row.update(sample.rig.to_dict())
+    row.update(disparity=float(sample.d_ref), u_ref=float(sample.u_ref), v_ref=float(sample.v_ref))
+    return row
+
+
+def _write_pair(root: Path, row: dict[str, Any], sample) -> None:
+    """The four files of one pair, each atomic, the camera JSON (the 'finished' mark) last."""
+    paths = pair_paths(root, row["id"])
+    atomic_write_bytes(paths["left"], png_bytes(np.asarray(sample.left, dtype=np.uint8)))
+    atomic_write_bytes(paths["right"], png_bytes(np.asarray(sample.right, dtype=np.uint8)))
+    atomic_write_bytes(paths["disparity"], png_bytes(encode_disparity(sample.disparity)))
+    record = {k: row[k] for k in ("id", "split", "episode", "frame", "town")}
+    record.update({k: _num(row[k]) for k in ("disparity", "u_ref", "v_ref")})
+    rig = StereoRig(**sample.rig.to_dict(), extra={**sample.rig.extra, "sample": record})
+    atomic_write_text(paths["camera"], cityscapes.dumps(rig))
+
+
+def _finished(root: Path, index: int) -> bool:
+    """Whether pair ``index`` has all four files (the camera JSON, written last, implies the others)."""
+    return all(p.exists() for p in pair_paths(root, pair_id(index)).values())
+
+
+def _row_from_camera(path: Path) -> dict[str, Any]:
+    """The labels row of a finished pair, read back from its camera JSON (bit-exact floats)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        record = data["sample"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise StereocalibError(f"{path}: not a camera file of this dataset ({e}); delete it and rerun") from None
+    rig = cityscapes.from_dict(data, str(path))
+    row = {k: record[k] for k in ("id", "split", "episode", "frame", "town")}
+    row.update(rig.to_dict())
+    row.update({k: float("nan") if record[k] is None else float(record[k]) for k in ("disparity", "u_ref", "v_ref")})
+    return row
+
+
+def _render_chunk(
+    indices: list[int],
+    render: RenderFn,
+    root: Path,
+    preset: str,
+    seed: int,
+    size: tuple[int, int],
+    antialias: int,
+    protocol: str,
+) -> list[dict[str, Any]]:
+    """Render and write one chunk of pairs; returns their labels rows (runs in a worker or in-process)."""
+    samples = render(preset, seed, indices, size=size, antialias=antialias)
+    if len(samples) != len(indices):
+        raise RuntimeError(f"render returned {len(samples)} samples for {len(indices)} indices")
+    config_of = get_preset(preset).config_of
+    splits = assign_splits(protocol, seed, indices, [config_of(s.episode) for s in samples])
+    rows = []
+    for index, split, sample in zip(indices, splits, samples):
+        if np.shape(sample.left) != (size[1], size[0], 3):
+            raise RuntimeError(f"render returned a {np.shape(sample.left)} image for size {size}")
+        row = _label_row(index, split, sample)
+        _write_pair(root, row, sample)
+        rows.append(row)
+    return rows
+
+
+def _init_worker() -> None:
+    torch.set_num_threads(1)
+
+
+def _run_chunks(
+    job: Callable[[list[int]], list[dict[str, Any]]], chunks: list[list[int]], workers: int
+) -> Iterator[list[dict[str, Any]]]:
+    """``job(chunk)`` for every chunk, yielding each result as it finishes; one torch thread per renderer in
+    either mode, so the rendered bytes never depend on the worker count."""
+    if workers == 1:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            for chunk in chunks:
+                yield job(chunk)
+        finally:
+            torch.set_num_threads(threads)
+        return
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method), initializer=_init_worker) as pool:
+        futures = [pool.submit(job, chunk) for chunk in chunks]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+
+
+def read_meta(root: str | os.PathLike) -> dict[str, Any]:
+    """The parsed meta.json of a dataset folder; a missing or broken one is an error naming the path."""
+    path = Path(root) / "meta.json"
+    if not Path(root).is_dir():
+        raise StereocalibError(f"{root}: no such dataset folder (create one with `stereocalib generate`)")
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StereocalibError(f"{path}: missing; {root} is not a synthetic dataset folder") from None
+    except (OSError, ValueError) as e:
+        raise StereocalibError(f"{path}: unreadable ({e})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise StereocalibError(f"{path}: not the meta.json of a {FORMAT} dataset")
+    return meta
+
+
+def _check_folder(root: Path, meta: dict[str, Any]) -> None:
+    """Refuse a folder holding another dataset, a different run, or foreign files."""
+    if not root.exists():
+        return
+    if not root.is_dir():
+        raise StereocalibError(f"{root}: exists and is not a folder; choose another --out")
+    if not (root / "meta.json").exists():
+        if any(root.iterdir()):
+            raise StereocalibError(
+                f"{root}: not empty and not a synthetic dataset (no meta.json); choose an empty or new --out folder"
+            )
+        return
+    old = read_meta(root)
+    diffs = [f"{k} {json.dumps(old.get(k))} (asked {json.dumps(meta[k])})" for k in IDENTITY if old.get(k) != meta[k]]
+    if diffs:
+        raise StereocalibError(
+            f"{root}: holds another dataset: {'; '.join(diffs)}; use another --out folder "
+            "or the same settings to resume it"
+        )
+    if int(old.get("pairs", 0)) > meta["pairs"]:
+        raise StereocalibError(
+            f"{root}: already holds a run of {old['pairs']} pairs; pass --pairs "
+            f"{old['pairs']} or more to resume it, or use another --out folder"
+        )
+
+
+def _remove_stale_temporaries(root: Path) -> None:
+    """Delete temporary files (``.NAME.*.tmp``, see stereocalib.atomic) left by a killed run."""
+    for folder in (root, *(root / k for k in KINDS)):
+        for tmp in folder.glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
+
+
+def write_labels(root: Path, rows: dict[int, dict[str, Any]]) -> None:
+    """labels.csv (atomically) from per-pair rows keyed by index, sorted by index."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(LABEL_COLUMNS)
+    for index in sorted(rows):
+        writer.writerow([_csv_value(rows[index][k]) for k in LABEL_COLUMNS])
+    atomic_write_text(root / "labels.csv", buffer.getvalue())
+
+
+def write_dataset(
+    root: str | os.PathLike,
+    preset: str,
+    pairs: int,
+    seed: int = 0,
+    size: tuple[int, int] | None = None,
+    split: str = "frames",
+    workers: int = 1,
+    antialias: int = 2,
+    render: RenderFn | None = None,
+    progress: bool = True,
+    chunk: int = CHUNK,
+) -> WriteSummary:
+    """Render pairs 0..pairs-1 of (preset, seed) at ``size`` = (W, H) into ``root``, resuming a previous run.
+
+    ``render`` has the signature of :func:`stereocalib.synth.render.render_samples` (the default); ``workers``
+    processes render chunks of ``chunk`` pairs; ``split`` is the protocol of :mod:`stereocalib.synth.splits`.
+    Files are byte-identical for any ``workers`` and across interrupted and resumed runs.
+    """
+    render = render or _default_render()
+    spec = get_preset(preset)
+    size = spec.size if size is None else (int(size[0]), int(size[1]))
+    check_protocol(split)
+    for name, value in (
+        ("pairs", pairs),
+        ("workers", workers),
+        ("antialias", antialias),
+        ("chunk", chunk),
+        ("width", size[0]),
+        ("height", size[1]),
+    ):
+        if int(value) < 1:
+            raise StereocalibError(f"{name} must be a positive integer, got {value}")
+    root = Path(root)
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "preset": preset,
+        "seed": int(seed),
+        "size": list(size),
+        "antialias": int(antialias),
+        "generator": _generator(render),
+        "split": {"protocol": split, "block": BLOCK, "shares": dict(zip(SPLITS, SHARES))},
+        "disparity_encoding": "uint16 PNG: d = (p - 1) / 256 px; p = 0 invalid, p = 65535 saturated",
+        "pairs": int(pairs),
+        "complete": False,
+    }
+    _check_folder(root, meta)
+    for kind in KINDS:
+        (root / kind).mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(root)
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+
+    done = [i for i in range(pairs) if _finished(root, i)]
+    rows = {i: _row_from_camera(pair_paths(root, pair_id(i))["camera"]) for i in done}
+    todo = [i for i in range(pairs) if i not in rows]
+    chunks = [todo[k : k + chunk] for k in range(0, len(todo), chunk)]
+    start = time.perf_counter()
+    bar = tqdm(total=pairs, initial=len(done), unit="pair", desc=f"generate {preset}", disable=not progress)
+    try:
+        job = functools.partial(
+            _render_chunk,
+            render=render,
+            root=root,
+            preset=preset,
+            seed=int(seed),
+            size=size,
+            antialias=int(antialias),
+            protocol=split,
+        )
+        for new in _run_chunks(job, chunks, workers):
+            for row in new:
+                rows[int(row["id"])] = row
+            bar.update(len(new))
+    finally:
+        bar.close()
+        # Also the pairs finished on disk by a chunk that did not complete (a worker died, Ctrl-C).
+        for i in todo:
+            if i not in rows and _finished(root, i):
+                rows[i] = _row_from_camera(pair_paths(root, pair_id(i))["camera"])
+        write_labels(root, rows)
+    seconds = time.perf_counter() - start
+    meta.update(complete=True, timings={"seconds": round(seconds, 3), "rendered": len(todo), "workers": workers})
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    counts = {s: sum(r["split"] == s for r in rows.values()) for s in SPLITS}
+    return WriteSummary(root, pairs, len(todo), len(done), seconds, counts)
+
+
+# --- reader ---------------------------------------------------------------------------------------------------
+def read_labels(root: str | os.PathLike) -> pd.DataFrame:
+    """labels.csv of a dataset folder as a DataFrame (columns LABEL_COLUMNS; id kept as the zero-padded string)."""
+    read_meta(root)
+    path = Path(root) / "labels.csv"
+    try:
+        # Parsed as text, then converted by Python's correctly rounded float(): bit-exact on every pandas version.
+        labels = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except FileNotFoundError:
+        raise StereocalibError(f"{path}: missing; rerun `stereocalib generate` on {root} to finish it") from None
+    except (OSError, ValueError, pd.errors.ParserError) as e:
+        raise StereocalibError(f"{path}: unreadable ({e})") from None
+    missing = [c for c in LABEL_COLUMNS if c not in labels.columns]
+    if missing:
+        raise StereocalibError(f"{path}: missing columns {', '.join(missing)}")
+    try:
+        for column in LABEL_COLUMNS[2:]:
+            kind = int if column in ("episode", "frame", "town") else float
+            labels[column] = np.array([kind(x) for x in labels[column]], dtype=np.int64 if kind is int else float)
+    except ValueError as e:
+        raise StereocalibError(f"{path}: bad value in column {column!r} ({e})") from None
+    return labels
+
+
+class SyntheticDataset(Dataset):
+    """A synthetic dataset folder as a torch Dataset of :func:`stereocalib.data.sample.make_sample` dicts.
+
+    ``split``: "train", "val", "test" or None (all pairs). Labels come from labels.csv (the rig at the stored
+    image size), images and the disparity map from the PNGs (invalid disparity -> NaN). ``meta`` of a sample: id,
+    index, episode, frame, town, split, preset and the four file paths. ``cache=True`` keeps decoded samples in
+    memory (per process, so per DataLoader worker); ``transform`` is applied to a shallow copy of the cached dict
+    on every access, so it must not modify the tensors in place.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        split: str | None = None,
+        cache: bool = False,
+        transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+    ) -> None:
+        self.root = Path(root)
+        self.meta = read_meta(self.root)
+        labels = read_labels(self.root)
+        if split is not None:
+            if split not in SPLITS:
+                raise StereocalibError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)} or None")
+            labels = labels[labels["split"] == split]
+        self.split = split
+        self.labels = labels.reset_index(drop=True)
+        self._rows = self.labels.to_dict("records")
+        self._cache: dict[int, dict[str, Any]] | None = {} if cache else None
+        self.transform = transform
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def load(self, i: int) -> dict[str, Any]:
+        """Decode sample ``i`` from disk (no cache, no transform)."""
+        row = self._rows[i]
+        paths = pair_paths(self.root, row["id"])
+        rig = StereoRig(**{k: row[k] for k in RIG_FIELDS})
+        meta = {
+            "id": row["id"],
+            "index": int(row["id"]),
+            "episode": int(row["episode"]),
+            "frame": int(row["frame"]),
+            "town": int(row["town"]),
+            "split": row["split"],
+            "preset": self.meta["preset"],
+            **{k: str(p) for k, p in paths.items()},
+        }
+        return make_sample(
+            read_png(paths["left"]),
+            read_png(paths["right"]),
+            rig,
+            disparity=decode_disparity(read_png(paths["disparity"])),
+            u_ref=float(row["u_ref"]),
+            v_ref=float(row["v_ref"]),
+            d_ref=float(row["disparity"]),
+            meta=meta,
+        )
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"sample {i} out of range for {len(self)} samples")
+        i %= len(self)
+        if self._cache is None:
+            sample = self.load(i)
+        else:
+            if i not in self._cache:
+                self._cache[i] = self.load(i)
+            sample = dict(self._cache[i])
+        return self.transform(sample) if self.transform is not None else sample
+
+
+__all__ = [
+    "FORMAT_VERSION",
+    "LABEL_COLUMNS",
+    "SyntheticDataset",
+    "WriteSummary",
+    "decode_disparity",
+    "encode_disparity",
+    "pair_id",
+    "pair_paths",
+    "read_labels",
+    "read_meta",
+    "write_dataset",
+    "write_labels",
+]

@@ -1,0 +1,176 @@
+"""Rig presets of the synthetic engine: every sampled range lives here, in one documented place.
+
+A preset says how a rig is drawn per episode and how the frames of an episode are laid out along a drive.
+Ranges are (low, high) and sampled uniformly; angles are given in degrees here (configuration, an edge of
+the code) and stored in radians in every :class:`~stereocalib.StereoRig`.
+
+``driving`` (the default): a rectified pair on a vehicle, labels in the section-1 semantics of DESIGN.md.
+    HFoV 40-120 deg, fy/fx 0.98-1.02, principal point within +-3 % of the image centre ((W-1)/2, (H-1)/2),
+    baseline 0.1-0.8 m, left camera at tx 0-2.5 m, ty +-0.5 m, tz 1.0-2.5 m in the vehicle frame (origin on
+    the road, z up), pitch -8..+15 deg (positive looks down), yaw +-5 deg, roll +-3 deg. One rig per episode.
+
+``cvgl``: the paper's CVGL structure, 2 towns x 25 rig configurations at 112x112, CVGL label semantics.
+    The left camera is fixed on the vehicle (the authors' CARLA 0.8 mount X = 2, Y = 0, Z = 1.4, pitch -15
+    deg, i.e. 15 deg down); each configuration offsets the right camera from it. Labels (CVGL semantics):
+    fx = fy = W / (2 tan(FoV/2)) with FoV 50-150 deg (fx 15-120 px at W = 112), u0 = v0 = W/2,
+    baseline = tx = the right camera's forward offset x in [-168, 0) m, ty = its CARLA-axis lateral offset
+    (CARLA y points right) in [-5, 5] m, tz = its vertical offset in [-1.6, 0.4] m, pitch = its CARLA pitch
+    offset (positive looks up) in [-45, 15] deg, stored in radians; yaw = roll = 0 (not varied). The right
+    camera keeps the left camera's intrinsics. CARLA 0.8 measures the mount from the car's origin, which we
+    put ``mount_origin_height`` = 0.4 m above the road, so the left camera is 1.8 m up and every right camera
+    (1.8 + tz >= 0.2 m) stays above the road. Configuration c of a seed is the same for every episode
+    c, c + 50, c + 100, ... (episodes beyond 50 are new drives with the same 50 rigs, as in the paper's
+    123k pairs); configurations 0-24 are town 1, 25-49 town 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from stereocalib.errors import StereocalibError
+from stereocalib.rig import StereoRig
+
+Range = tuple[float, float]
+
+# Seed-stream tags: every random number derives from (seed, episode[, frame], tag) through these.
+STREAM_RIG, STREAM_WORLD, STREAM_DRIVE, STREAM_FRAME, STREAM_SENSOR = 11, 12, 13, 14, 15
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One preset: default image size (W, H), episode layout and the rig ranges (degrees, metres).
+
+    ``configs`` = 0 draws a fresh rig per episode; ``configs`` = n cycles n fixed rig configurations
+    (episode e uses configuration e % n). ``towns`` are the town styles; with configurations, configuration c
+    belongs to town ``towns[c * len(towns) // configs]``, otherwise episode e is town ``towns[e % len(towns)]``.
+    ``frame_step_m`` is the distance driven between frames, ``turn_probability`` the chance that an episode's
+    drive turns into a side street, ``far_m`` the longest ray (beyond it is sky, disparity 0).
+    """
+
+    name: str
+    size: tuple[int, int]
+    frames_per_episode: int
+    towns: tuple[int, ...]
+    rectified: bool
+    configs: int
+    hfov_deg: Range
+    fy_over_fx: Range
+    principal_offset: float
+    baseline: Range
+    tx: Range
+    ty: Range
+    tz: Range
+    pitch_deg: Range
+    yaw_deg: Range
+    roll_deg: Range
+    frame_step_m: Range
+    turn_probability: float
+    far_m: float
+    mount: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # left camera x, y, z [m], pitch [deg]
+    mount_origin_height: float = 0.0
+
+    def config_of(self, episode: int) -> int:
+        """The rig configuration an episode uses (the episode itself when configurations are not fixed)."""
+        return episode % self.configs if self.configs else episode
+
+    def town_of(self, episode: int) -> int:
+        """The town style (1 or 2) of an episode."""
+        if self.configs:
+            return self.towns[self.config_of(episode) * len(self.towns) // self.configs]
+        return self.towns[episode % len(self.towns)]
+
+
+PRESETS: dict[str, Preset] = {
+    "driving": Preset(
+        name="driving", size=(224, 112), frames_per_episode=12, towns=(1, 2), rectified=True, configs=0,
+        hfov_deg=(40.0, 120.0), fy_over_fx=(0.98, 1.02), principal_offset=0.03, baseline=(0.1, 0.8),
+        tx=(0.0, 2.5), ty=(-0.5, 0.5), tz=(1.0, 2.5), pitch_deg=(-8.0, 15.0), yaw_deg=(-5.0, 5.0),
+        roll_deg=(-3.0, 3.0), frame_step_m=(3.0, 9.0), turn_probability=0.3, far_m=400.0,
+    ),
+    "cvgl": Preset(
+        name="cvgl", size=(112, 112), frames_per_episode=60, towns=(1, 2), rectified=False, configs=50,
+        hfov_deg=(2 * math.degrees(math.atan(56 / 120)), 2 * math.degrees(math.atan(56 / 15))),
+        fy_over_fx=(1.0, 1.0), principal_offset=0.0, baseline=(-168.0, 0.0), tx=(-168.0, 0.0),
+        ty=(-5.0, 5.0), tz=(-1.6, 0.4), pitch_deg=(-45.0, 15.0), yaw_deg=(0.0, 0.0), roll_deg=(0.0, 0.0),
+        frame_step_m=(2.0, 4.0), turn_probability=0.3, far_m=600.0, mount=(2.0, 0.0, 1.4, -15.0),
+        mount_origin_height=0.4,
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called ``name``; an unknown name raises :class:`StereocalibError` listing the valid ones."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise StereocalibError(
+            f"unknown preset {name!r}: choose one of {', '.join(sorted(PRESETS))}"
+        ) from None
+
+
+def rng(seed: int, *keys: int) -> np.random.Generator:
+    """A numpy generator seeded from (seed, *keys) only: no global state, same numbers on every machine."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, *(int(k) for k in keys)])
+
+
+@dataclass(frozen=True)
+class CameraPair:
+    """What the renderer needs of a rig: intrinsics (px) and both camera poses in the vehicle frame.
+
+    ``left_R``/``right_R`` are vehicle-from-camera rotations (camera frame: x forward, y left, z up),
+    ``left_t``/``right_t`` the camera centres in the vehicle frame (origin on the road, z up). ``rig`` holds
+    the labels in the preset's semantics, at the same image size.
+    """
+
+    rig: StereoRig
+    fx: float
+    fy: float
+    u0: float
+    v0: float
+    left_R: np.ndarray
+    left_t: np.ndarray
+    right_R: np.ndarray
+    right_t: np.ndarray
+
+
+def _uniform(g: np.random.Generator, r: Range) -> float:
+    return float(r[0]) if r[0] == r[1] else float(g.uniform(r[0], r[1]))
+
+
+def sample_rig(preset: Preset, seed: int, episode: int, size: tuple[int, int] | None = None) -> CameraPair:
+    """Draw the rig of ``episode`` (seeded by (seed, configuration)) at image size (W, H)."""
+    W, H = size or preset.size
+    g = rng(seed, preset.config_of(episode), STREAM_RIG)
+    hfov = math.radians(_uniform(g, preset.hfov_deg))
+    fx = W / (2.0 * math.tan(hfov / 2.0))
+    fy = fx * _uniform(g, preset.fy_over_fx)
+    if preset.rectified:
+        u0 = (W - 1) / 2 + preset.principal_offset * W * g.uniform(-1.0, 1.0)
+        v0 = (H - 1) / 2 + preset.principal_offset * H * g.uniform(-1.0, 1.0)
+        baseline = _uniform(g, preset.baseline)
+        tx, ty, tz = (_uniform(g, r) for r in (preset.tx, preset.ty, preset.tz))
+        pitch, yaw, roll = (math.radians(_uniform(g, r)) for r in (preset.pitch_deg, preset.yaw_deg,
+                                                                    preset.roll_deg))
+        rig = StereoRig(fx=fx, fy=fy, u0=u0, v0=v0, baseline=baseline, tx=tx, ty=ty, tz=tz,
+                        pitch=pitch, yaw=yaw, roll=roll)
+        R = rig.rotation()
+        t = rig.translation()
+        right_t = t + R @ np.array([0.0, -baseline, 0.0])
+        return CameraPair(rig, fx, fy, u0, v0, R, t, R.copy(), right_t)
+    # CVGL semantics: labels are the right camera's offsets from the fixed left mount (CARLA axes).
+    u0 = v0 = W / 2
+    dx, dy, dz = (_uniform(g, r) for r in (preset.tx, preset.ty, preset.tz))
+    dpitch = _uniform(g, preset.pitch_deg)
+    mx, my, mz, mpitch = preset.mount
+    # CARLA: y right, positive pitch looks up; ours: y left, positive pitch looks down.
+    left_t = np.array([mx, -my, mz + preset.mount_origin_height])
+    left_pitch = -math.radians(mpitch)
+    left_R = StereoRig(pitch=left_pitch, yaw=0.0, roll=0.0).rotation()
+    right_t = left_t + np.array([dx, -dy, dz])
+    right_R = StereoRig(pitch=left_pitch - math.radians(dpitch), yaw=0.0, roll=0.0).rotation()
+    rig = StereoRig(fx=fx, fy=fy, u0=u0, v0=v0, baseline=dx, tx=dx, ty=dy, tz=dz,
+                    pitch=math.radians(dpitch), yaw=0.0, roll=0.0)
+    return CameraPair(rig, fx, fy, u0, v0, left_R, left_t, right_R, right_t)
