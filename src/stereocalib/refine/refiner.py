@@ -63,6 +63,23 @@ def _check_inputs(left, right, prior: StereoRig) -> tuple[np.ndarray, np.ndarray
     return left, right
 
 
+def prior_intrinsic_sigma(pitch: float, tz: float, prior: StereoRig, prior_sigma: dict[str, float]) -> dict[str, float]:
+    """1-sigma that the prior's own v0, fy and baseline uncertainty adds to a ground fit's pitch (rad) and tz (m).
+
+    The plane fixes the horizon row v_h in the image and the height in units of the baseline, so pitch =
+    atan((v0 - v_h) / fy) moves by cos^2(p) dv0 / fy and -sin(p) cos(p) dfy / fy, and tz by tz * db / b. A
+    missing or NaN sigma adds nothing (the ``geometric`` setting: intrinsics and baseline given exactly).
+    """
+
+    def given(name: str) -> float:
+        s = float(prior_sigma.get(name, math.nan))
+        return s if math.isfinite(s) else 0.0
+
+    c, s = math.cos(pitch), math.sin(pitch)
+    return {"pitch": math.hypot(c * c * given("v0"), s * c * given("fy")) / prior.fy,
+            "tz": abs(tz) * given("baseline") / prior.baseline}
+
+
 def _refine_ground(left, right, prior: StereoRig, prior_sigma: dict[str, float], ref, min_depth: float,
                    upsample: bool | None, ground_options: dict[str, Any] | None):
     """Disparity, ground fit and fusion -> (pose values, sigmas, disparity map, diagnostics, warnings)."""
@@ -86,7 +103,10 @@ def _refine_ground(left, right, prior: StereoRig, prior_sigma: dict[str, float],
         warning = f"ground-plane fit not used ({ground.reason}); pitch, roll and tz kept from the prior"
         return prior_pose, {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}, disparity, diagnostics, [
             warning]
-    values, sigma = fuse(prior_pose, prior_sigma, ground.values(), ground.sigma)
+    # The fit's sigma assumes exact intrinsics and baseline; add what the prior's uncertainty in them does.
+    added = prior_intrinsic_sigma(ground.pitch, ground.tz, prior, prior_sigma)
+    ground_sigma = {k: math.hypot(s, added.get(k, 0.0)) for k, s in ground.sigma.items()}
+    values, sigma = fuse(prior_pose, prior_sigma, ground.values(), ground_sigma)
     return values, sigma, disparity, diagnostics, []
 
 

@@ -1,0 +1,105 @@
+"""The paper's calibration networks: MN (multi-net) and SN (single-net) with one Dense 120-84-1 head per output.
+
+- MN: one backbone per image (unshared; ``shared=True`` gives a Siamese variant), features concatenated.
+- SN: the two images stacked as 6 channels into one backbone.
+Hard parameter sharing: the backbone features feed one small regressor head per output. The network outputs
+standardised targets (:mod:`stereocalib.models.targets`); :meth:`CalibrationNet.predict` decodes them to real
+units at any image size, and :meth:`CalibrationNet.loss` applies the model's own loss (:mod:`stereocalib.losses`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+from stereocalib.losses import CalibrationLoss
+from stereocalib.models.backbones import build_backbone
+from stereocalib.models.targets import TargetCodec
+from stereocalib.params import OUTPUTS, POINT
+
+ARCHS = ("mn", "sn")
+#: Smallest per-axis normaliser of the CPL's 3D errors, metres.
+MIN_POINT_SCALE = 0.1
+
+
+class Head(nn.Module):
+    """One output's regressor: Dense 120-84-1 with ReLU (the paper's)."""
+
+    def __init__(self, features: int) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(features, 120), nn.ReLU(), nn.Linear(120, 84), nn.ReLU(), nn.Linear(84, 1))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.mlp(x).squeeze(-1)
+
+
+class CalibrationNet(nn.Module):
+    """MN or SN calibration network with its target codec and loss.
+
+    arch: ``mn`` | ``sn``; backbone: a name of :data:`stereocalib.models.backbones.BACKBONES`; shared: MN with
+    one backbone for both images; outputs: predicted names (subset of OUTPUTS); loss: ``baseline`` | ``cpl-u`` |
+    ``cpl-a``; min_disparity: px guard of the CPL layers.
+    """
+
+    def __init__(
+        self, arch: str = "mn", backbone: str = "small", *, pretrained: bool = False, shared: bool = False,
+        outputs: Sequence[str] = OUTPUTS, loss: str = "cpl-a", min_disparity: float = 1e-3,
+    ) -> None:
+        super().__init__()
+        if arch not in ARCHS:
+            raise ValueError(f"unknown arch {arch!r}; choose one of {ARCHS}")
+        missing = [n for n in POINT if n not in outputs]
+        if missing:
+            raise ValueError(f"outputs must include the 3D point {POINT} (missing {missing})")
+        self.arch = arch
+        self.codec = TargetCodec(outputs)
+        if arch == "sn":
+            self.backbones = nn.ModuleList([build_backbone(backbone, 6, pretrained)])
+            features = self.backbones[0].features
+        else:
+            count = 1 if shared else 2
+            self.backbones = nn.ModuleList([build_backbone(backbone, 3, pretrained) for _ in range(count)])
+            features = 2 * self.backbones[0].features
+        self.heads = nn.ModuleList([Head(features) for _ in self.codec.names])
+        self.criterion = CalibrationLoss(loss, self.codec.names, min_disparity)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.codec.names
+
+    def features(self, left: Tensor, right: Tensor) -> Tensor:
+        """Images (B, 3, H, W) in [0, 1] -> shared features (B, F)."""
+        if self.arch == "sn":
+            return self.backbones[0](torch.cat([left, right], 1))
+        if len(self.backbones) == 1:
+            f = self.backbones[0](torch.cat([left, right], 0))
+            return torch.cat(f.chunk(2, 0), 1)
+        return torch.cat([self.backbones[0](left), self.backbones[1](right)], 1)
+
+    def forward(self, left: Tensor, right: Tensor) -> Tensor:
+        """Standardised predictions (B, n) in :attr:`names` order."""
+        f = self.features(left, right)
+        return torch.stack([head(f) for head in self.heads], -1)
+
+    def predict(self, left: Tensor, right: Tensor, size: Tensor) -> Tensor:
+        """Predictions in real units (B, n) (px, m, rad) for images of ``size`` (B, 2) = (W, H) px.
+
+        ``size`` is the resolution the labels refer to (the caller's images), whatever size ``left`` and
+        ``right`` were resized to for the network: the scale-free targets make this exact.
+        """
+        return self.codec.decode(self(left, right), size)
+
+    def point_scale(self) -> Tensor:
+        """Metres dividing the CPL's X, Y, Z errors: the training-set std of each coordinate of the reference
+        point, at least :data:`MIN_POINT_SCALE` (a coordinate that barely varies, e.g. Z of ground points only,
+        must not blow its errors up)."""
+        return self.codec.std[[self.codec.index(n) for n in POINT]].clamp(min=MIN_POINT_SCALE)
+
+    def loss(self, z_pred: Tensor, batch: dict) -> tuple[Tensor, Tensor]:
+        """The model's loss on a batch (``target``, ``size``, ``ref``, optional ``points``): (total, terms)."""
+        size = batch["size"].to(z_pred.dtype)
+        z_true = self.codec.encode(batch["target"].to(z_pred.dtype), size)
+        pred = self.codec.decode(z_pred, size)
+        return self.criterion(z_pred, z_true, pred, batch, self.point_scale())

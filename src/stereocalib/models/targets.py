@@ -1,0 +1,114 @@
+"""What the network regresses: scale-free, standardised versions of the calibration outputs.
+
+Each output is first mapped to a quantity that does not change when the image is resized, then standardised
+with the training set's mean and standard deviation (stored in the checkpoint, so predictions decode back to
+real units at the caller's resolution). For an image of W x H pixels:
+
+======================  ===============================  =====================================================
+output                  network quantity                 why
+======================  ===============================  =====================================================
+fx                      log(fx / W)                      resize-invariant; log makes HFoV errors symmetric
+fy                      log(fy / H)                      same, vertical
+u0                      (u0 + 0.5) / W                   resize-invariant with pixel centres at integers
+v0                      (v0 + 0.5) / H                   same, vertical
+disparity               log(d / W)                       resize-invariant, always > 0 when decoded, so the
+                                                         depth fx b / d of the CPL layers stays finite
+baseline, tx, ty, tz,   unchanged (m, rad)               metric and angular quantities do not scale
+pitch, yaw, roll,
+X, Y, Z
+======================  ===============================  =====================================================
+
+A NaN label (unknown, or a disparity <= 0) stays NaN after encoding; the losses mask it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+from stereocalib.params import OUTPUTS
+
+#: Outputs mapped through log(value / image side): name -> image axis (0 = width, 1 = height).
+_LOG_RATIO = {"fx": 0, "fy": 1, "disparity": 0}
+#: Outputs mapped through (value + 0.5) / image side.
+_CENTRE_RATIO = {"u0": 0, "v0": 1}
+#: Smallest standard deviation used to standardise (a constant label, e.g. roll = 0, must not divide by 0).
+MIN_STD = 1e-6
+#: Bound on log(value / side) when decoding (exp(30) ~ 1e13: finite in float32, never zero).
+LOG_LIMIT = 30.0
+
+
+def to_scale_free(name: str, value: Tensor, size: Tensor) -> Tensor:
+    """Real units -> the network quantity of the table above; ``size`` (..., 2) = (W, H) in px."""
+    if name in _LOG_RATIO:
+        side = size[..., _LOG_RATIO[name]]
+        ratio = value / side
+        return torch.where(ratio > 0, torch.log(ratio.clamp(min=1e-30)), torch.full_like(ratio, float("nan")))
+    if name in _CENTRE_RATIO:
+        return (value + 0.5) / size[..., _CENTRE_RATIO[name]]
+    return value
+
+
+def from_scale_free(name: str, value: Tensor, size: Tensor) -> Tensor:
+    """Inverse of :func:`to_scale_free` (differentiable)."""
+    if name in _LOG_RATIO:
+        # Clamped so a wild early prediction decodes to a finite, non-zero focal length or disparity.
+        return torch.exp(value.clamp(-LOG_LIMIT, LOG_LIMIT)) * size[..., _LOG_RATIO[name]]
+    if name in _CENTRE_RATIO:
+        return value * size[..., _CENTRE_RATIO[name]] - 0.5
+    return value
+
+
+class TargetCodec(nn.Module):
+    """Encode real-unit labels to standardised network targets and decode network outputs back.
+
+    ``names`` are the predicted outputs (a subset of :data:`OUTPUTS`, in OUTPUTS order). Labels come as
+    full OUTPUTS-ordered vectors (the sample's ``target``); network vectors have one entry per name.
+    ``mean`` and ``std`` are buffers, so they travel inside every checkpoint.
+    """
+
+    def __init__(self, names: Sequence[str], mean: Tensor | None = None, std: Tensor | None = None) -> None:
+        super().__init__()
+        unknown = [n for n in names if n not in OUTPUTS]
+        if unknown:
+            raise ValueError(f"unknown outputs {unknown}; choose from {OUTPUTS}")
+        self.names: tuple[str, ...] = tuple(n for n in OUTPUTS if n in names)
+        self.columns = [OUTPUTS.index(n) for n in self.names]
+        n = len(self.names)
+        self.register_buffer("mean", torch.zeros(n) if mean is None else torch.as_tensor(mean).float())
+        self.register_buffer("std", torch.ones(n) if std is None else torch.as_tensor(std).float())
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def scale_free(self, target: Tensor, size: Tensor) -> Tensor:
+        """(B, len(OUTPUTS)) real labels, (B, 2) sizes -> (B, n) scale-free quantities (not standardised)."""
+        size = size.to(target.dtype)
+        return torch.stack([to_scale_free(n, target[:, c], size) for n, c in zip(self.names, self.columns)], -1)
+
+    @torch.no_grad()
+    def fit(self, targets: Tensor, sizes: Tensor) -> TargetCodec:
+        """Set mean/std from training labels (N, len(OUTPUTS)) and image sizes (N, 2), ignoring NaN."""
+        q = self.scale_free(targets.double(), sizes.double())
+        finite = torch.isfinite(q)
+        count = finite.sum(0).clamp(min=1)
+        mean = torch.where(finite, q, 0.0).sum(0) / count
+        var = torch.where(finite, (q - mean) ** 2, 0.0).sum(0) / count
+        self.mean.copy_(mean.float())
+        self.std.copy_(var.sqrt().clamp(min=MIN_STD).float())
+        return self
+
+    def encode(self, target: Tensor, size: Tensor) -> Tensor:
+        """Real labels (B, len(OUTPUTS)) -> standardised targets (B, n); NaN stays NaN."""
+        return (self.scale_free(target, size) - self.mean.to(target.dtype)) / self.std.to(target.dtype)
+
+    def decode(self, z: Tensor, size: Tensor) -> Tensor:
+        """Standardised network outputs (B, n) -> real units (B, n) (px, m, rad) at image size (B, 2)."""
+        q = z * self.std.to(z.dtype) + self.mean.to(z.dtype)
+        size = size.to(z.dtype)
+        return torch.stack([from_scale_free(n, q[:, i], size) for i, n in enumerate(self.names)], -1)
+
+    def extra_repr(self) -> str:
+        return f"names={self.names}"

@@ -1,0 +1,137 @@
+"""Training configuration: one YAML file per method in ``configs/`` (keys = the fields of :class:`TrainConfig`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from stereocalib.atomic import atomic_write_text
+from stereocalib.errors import StereocalibError
+from stereocalib.losses import LOSSES
+from stereocalib.models.backbones import BACKBONES
+from stereocalib.models.networks import ARCHS
+from stereocalib.params import OUTPUTS, PAPER_PARAMS, POINT
+
+#: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13.
+OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT}
+LR_SCHEDULES = ("constant", "onecycle", "cosine")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs besides the data folder (defaults: the paper's Adam 1e-3, batch 16).
+
+    method: name written into metrics.json (e.g. ``mn-cpl-a``); arch: ``mn`` | ``sn``; shared: MN with one
+    backbone for both images (Siamese); backbone / pretrained: see :mod:`stereocalib.models.backbones`;
+    loss: ``baseline`` | ``cpl-u`` | ``cpl-a``; outputs: ``all`` (15) | ``paper`` (13, the cvgl protocol);
+    points: CPL points per sample (1 = the reference pixel; K > 1 adds K - 1 pixels from the true disparity map);
+    min_disparity: px guard before dividing by a disparity; input_size: network input [W, H] px (images are
+    resized, labels are scale-free so nothing else changes); lr_schedule: ``constant`` | ``onecycle`` |
+    ``cosine``; patience: early-stopping epochs without a better validation error; mirror: the mirror-and-swap
+    augmentation; recompute_bn: re-estimate BatchNorm statistics over the training set after training;
+    bn_batches: at most this many training batches for it.
+    """
+
+    method: str = "mn-cpl-a"
+    arch: str = "mn"
+    shared: bool = False
+    backbone: str = "small"
+    pretrained: bool = False
+    loss: str = "cpl-a"
+    outputs: str = "all"
+    points: int = 1
+    min_disparity: float = 0.01
+    input_size: list[int] = dataclasses.field(default_factory=lambda: [224, 112])
+    batch_size: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    lr_schedule: str = "constant"
+    max_epochs: int = 30
+    patience: int = 5
+    mirror: bool = True
+    recompute_bn: bool = True
+    bn_batches: int = 200
+    seed: int = 0
+    num_workers: int = 0
+    cache: bool = False
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        choices = {"arch": ARCHS, "backbone": tuple(BACKBONES), "loss": LOSSES, "outputs": tuple(OUTPUT_SETS),
+                   "lr_schedule": LR_SCHEDULES}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        for name in ("points", "batch_size", "max_epochs", "bn_batches"):
+            if int(getattr(self, name)) < 1:
+                raise StereocalibError(f"config {name}: must be a positive integer, got {getattr(self, name)}")
+        if len(self.input_size) != 2 or min(self.input_size) < 16:
+            raise StereocalibError(f"config input_size: expected [W, H] >= 16 px, got {self.input_size}")
+        if not self.lr > 0 or not self.min_disparity > 0:
+            raise StereocalibError("config lr and min_disparity must be > 0")
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return OUTPUT_SETS[self.outputs]
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        """A copy with the non-None ``changes`` applied (command-line overrides)."""
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], source: str = "config") -> TrainConfig:
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise StereocalibError(f"{source}: unknown keys {', '.join(unknown)} (known: {', '.join(known)})")
+        try:
+            return cls(**{k: _coerce(known[k].type, v, f"{source}: {k}") for k, v in values.items()})
+        except (TypeError, ValueError) as e:
+            raise StereocalibError(f"{source}: {e}") from None
+
+    @classmethod
+    def load(cls, path: str | PathLike) -> TrainConfig:
+        """Read a YAML config file; unknown keys and bad values are errors naming the file."""
+        path = Path(path)
+        try:
+            values = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except FileNotFoundError:
+            raise StereocalibError(f"{path}: config file not found") from None
+        except (OSError, yaml.YAMLError) as e:
+            raise StereocalibError(f"{path}: unreadable YAML ({e})") from None
+        if not isinstance(values, dict):
+            raise StereocalibError(f"{path}: expected a mapping of config keys")
+        return cls.from_dict(values, str(path))
+
+    def save(self, path: str | PathLike) -> None:
+        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def _coerce(kind: str, value: Any, where: str) -> Any:
+    """Values as their field types (YAML reads 1e-3 as a string; ints given as floats are fine)."""
+    try:
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ValueError
+            return value
+        if kind == "int":
+            if float(value) != int(float(value)):
+                raise ValueError
+            return int(float(value))
+        if kind == "float":
+            return float(value)
+        if kind == "str":
+            return str(value)
+        return [int(v) for v in value]
+    except (TypeError, ValueError):
+        raise StereocalibError(f"{where}: expected {kind}, got {value!r}") from None

@@ -1,0 +1,134 @@
+"""Networks, backbones (pretrained weights, 6-channel adaptation) and the scale-free target codec."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from stereocalib.data.sample import target_vector
+from stereocalib.errors import StereocalibError
+from stereocalib.models import BACKBONES, CalibrationNet, TargetCodec, build_backbone
+from stereocalib.models.backbones import adapt_first_conv
+from stereocalib.params import OUTPUTS, PAPER_PARAMS, POINT
+from stereocalib.rig import StereoRig
+
+RIG = StereoRig(fx=120.0, fy=118.0, u0=61.3, v0=33.2, baseline=0.42, tx=1.6, ty=0.2, tz=1.35, pitch=0.04,
+                yaw=-0.02, roll=0.01)
+
+
+@pytest.mark.parametrize("name", list(BACKBONES))
+def test_every_backbone_builds_mn_and_sn(name):
+    torch.manual_seed(0)
+    left, right = torch.rand(2, 3, 112, 224), torch.rand(2, 3, 112, 224)
+    for arch in ("mn", "sn"):
+        model = CalibrationNet(arch, name).eval()
+        with torch.no_grad():
+            z = model(left, right)
+        assert z.shape == (2, len(OUTPUTS)) and torch.isfinite(z).all()
+        assert len(model.heads) == len(OUTPUTS)
+        assert model.backbones[0].net is not None and len(model.backbones) == (2 if arch == "mn" else 1)
+
+
+def test_head_is_dense_120_84_1_and_mn_sharing():
+    model = CalibrationNet("mn", "small", shared=True, outputs=PAPER_PARAMS + POINT)
+    assert len(model.backbones) == 1 and model.names == PAPER_PARAMS + POINT
+    linear = [m for m in model.heads[0].modules() if isinstance(m, torch.nn.Linear)]
+    assert [m.out_features for m in linear] == [120, 84, 1]
+    assert linear[0].in_features == 2 * model.backbones[0].features
+    # Siamese: swapping the images swaps the two feature halves.
+    model.eval()
+    a, b = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    fa, fb = model.features(a, b), model.features(b, a)
+    half = fa.shape[1] // 2
+    assert torch.allclose(fa[:, :half], fb[:, half:], atol=1e-6)
+
+
+def test_first_conv_adaptation_for_stacked_images():
+    conv = torch.nn.Conv2d(3, 8, 3, padding=1)
+    six = adapt_first_conv(conv, 6)
+    x = torch.rand(2, 3, 10, 12)
+    assert six.in_channels == 6
+    assert torch.allclose(six(torch.cat([x, x], 1)), conv(x), atol=1e-6)
+    with pytest.raises(ValueError):
+        adapt_first_conv(conv, 4)
+
+
+def _imagenet_top1(backbone, image: np.ndarray) -> int:
+    x = torch.from_numpy(image).permute(2, 0, 1).float()[None] / 255.0
+    x = F.interpolate(x, size=(224, 224), mode="bilinear", antialias=True)
+    with torch.no_grad():
+        return int(backbone(x).argmax())
+
+
+def test_efficientnet_lite0_has_real_imagenet_weights():
+    """The packaged weights classify scikit-image's cat (ImageNet 285 'Egyptian cat') and coffee (967)."""
+    skdata = pytest.importorskip("skimage.data")
+    import timm
+
+    from stereocalib.models.backbones import efficientnet_lite0_state
+
+    backbone = build_backbone("efficientnet_lite0", 3, pretrained=True).eval()
+    six = build_backbone("efficientnet_lite0", 6, pretrained=True).eval()
+    x = torch.rand(1, 3, 64, 96)
+    with torch.no_grad():
+        assert torch.allclose(six(torch.cat([x, x], 1)), backbone(x), atol=1e-4)
+    classifier = timm.create_model("efficientnet_lite0", pretrained=False)
+    classifier.load_state_dict(efficientnet_lite0_state())
+    backbone.net.classifier = classifier.classifier  # put the ImageNet classifier back on the features
+    assert _imagenet_top1(backbone, skdata.chelsea()) == 285
+    assert _imagenet_top1(backbone, skdata.coffee()) == 967
+
+
+def test_missing_torchvision_weights_are_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    with pytest.raises(StereocalibError, match="pretrained: false"):
+        build_backbone("inception_v3", 3, pretrained=True)
+    with pytest.raises(StereocalibError, match="unknown backbone"):
+        build_backbone("vgg99")
+
+
+def test_codec_is_resize_invariant_and_round_trips():
+    codec = TargetCodec(OUTPUTS)
+    target = target_vector(RIG, 40.0, 50.0, 6.0)[None].double()
+    size = torch.tensor([[128.0, 64.0]], dtype=torch.float64)
+    small = RIG.scaled(0.5)
+    u, v = (40.0 + 0.5) * 0.5 - 0.5, (50.0 + 0.5) * 0.5 - 0.5
+    target_small = target_vector(small, u, v, 3.0)[None].double()
+    np.testing.assert_allclose(codec.encode(target, size), codec.encode(target_small, size / 2), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(codec.decode(codec.encode(target, size), size), target, rtol=1e-6)
+    q = codec.scale_free(target, size)[0]
+    assert float(q[codec.index("fx")]) == pytest.approx(np.log(120.0 / 128.0), rel=1e-6)
+    assert float(q[codec.index("u0")]) == pytest.approx((61.3 + 0.5) / 128.0, rel=1e-6)
+    assert float(q[codec.index("disparity")]) == pytest.approx(np.log(6.0 / 128.0), rel=1e-6)
+
+
+def test_codec_fit_standardises_and_ignores_nan():
+    g = torch.Generator().manual_seed(0)
+    targets = torch.randn(200, len(OUTPUTS), generator=g) * 0.1 + 2.0
+    targets[:50, OUTPUTS.index("tx")] = float("nan")
+    sizes = torch.tensor([[100.0, 50.0]]).expand(200, 2)
+    codec = TargetCodec(OUTPUTS).fit(targets, sizes)
+    z = codec.encode(targets, sizes)
+    finite = torch.isfinite(z)
+    assert finite[:, OUTPUTS.index("tx")].sum() == 150 and finite.sum() == 200 * 15 - 50
+    z0 = torch.where(finite, z, 0.0)
+    np.testing.assert_allclose(z0.sum(0) / finite.sum(0), 0.0, atol=1e-4)
+    np.testing.assert_allclose(((z0**2).sum(0) / finite.sum(0)).sqrt(), 1.0, atol=1e-3)
+    assert torch.isnan(codec.encode(torch.full((1, 15), -1.0), sizes[:1])[0, OUTPUTS.index("disparity")])
+
+
+def test_predictions_come_out_at_the_callers_resolution():
+    model = CalibrationNet("sn", "small").eval()
+    left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    with torch.no_grad():
+        lo = model.predict(left, right, torch.tensor([[64.0, 32.0]]))
+        hi = model.predict(left, right, torch.tensor([[640.0, 320.0]]))
+    for name in ("fx", "fy", "disparity"):
+        i = model.codec.index(name)
+        assert float(hi[0, i]) == pytest.approx(10 * float(lo[0, i]), rel=1e-5)
+    i = model.codec.index("u0")
+    assert float(hi[0, i]) == pytest.approx((float(lo[0, i]) + 0.5) * 10 - 0.5, rel=1e-5)
+    i = model.codec.index("baseline")
+    assert float(hi[0, i]) == pytest.approx(float(lo[0, i]))

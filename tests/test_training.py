@@ -1,0 +1,220 @@
+"""Trainer: configs, mirror augmentation, BatchNorm re-estimation, an end-to-end run on rendered pairs, resume,
+determinism, and `stereocalib evaluate`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from stereocalib.cli import main
+from stereocalib.cli.train import train
+from stereocalib.data.sample import make_sample
+from stereocalib.errors import StereocalibError
+from stereocalib.params import OUTPUTS
+from stereocalib.rig import StereoRig
+from stereocalib.training.checkpoint import load_checkpoint
+from stereocalib.training.config import TrainConfig
+from stereocalib.training.data import PrepareSample, StereoDataModule, check_split_protocol, mirror_rig
+from stereocalib.training.module import lr_factor, recompute_batchnorm
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+METHODS = ("mn-baseline", "mn-cpl-u", "mn-cpl-a", "sn-baseline", "sn-cpl-u", "sn-cpl-a")
+SIZE = (64, 32)
+RIG = StereoRig(fx=50.0, fy=49.0, u0=30.2, v0=17.1, baseline=0.4, tx=1.5, ty=0.3, tz=1.4, pitch=0.06,
+                yaw=0.05, roll=-0.03)
+
+
+def quick_config(method: str = "mn-baseline", **changes) -> TrainConfig:
+    quick = {"input_size": list(SIZE), "batch_size": 8, "max_epochs": 2, **changes}
+    return TrainConfig.load(CONFIGS / f"{method}.yaml").replace(**quick)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    """A few hundred pairs from the real renderer (driving preset, 64x32, frames protocol)."""
+    from stereocalib.synth.dataset import write_dataset
+
+    root = tmp_path_factory.mktemp("data") / "driving"
+    write_dataset(root, "driving", 480, seed=3, size=SIZE, split="frames", workers=2, antialias=1, progress=False)
+    return root
+
+
+def test_method_configs_load():
+    for method in METHODS:
+        config = TrainConfig.load(CONFIGS / f"{method}.yaml")
+        assert config.method == method
+        assert f"{config.arch}-{config.loss}" == method
+        assert (config.lr, config.batch_size) == (1e-3, 16)
+
+
+def test_config_errors_name_the_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("backbone: small\nlerning_rate: 0.1\n")
+    with pytest.raises(StereocalibError, match="lerning_rate"):
+        TrainConfig.load(bad)
+    bad.write_text("loss: cpl-b\n")
+    with pytest.raises(StereocalibError, match="loss"):
+        TrainConfig.load(bad)
+    bad.write_text("batch_size: many\n")
+    with pytest.raises(StereocalibError, match="batch_size"):
+        TrainConfig.load(bad)
+
+
+def right_camera(rig: StereoRig) -> StereoRig:
+    """The right camera of a rectified rig as a rig of its own (same intrinsics, at y_cam = -baseline)."""
+    t = rig.translation() + rig.rotation() @ np.array([0.0, -rig.baseline, 0.0])
+    return rig.replace(tx=t[0], ty=t[1], tz=t[2])
+
+
+def test_mirror_rig_is_the_mirror_image_of_the_right_camera():
+    W = 64
+    mirrored = mirror_rig(RIG, W)
+    rng = np.random.default_rng(0)
+    points = np.stack([rng.uniform(5, 40, 20), rng.uniform(-5, 5, 20), rng.uniform(-1, 3, 20)], -1)
+    for X, Y, Z in points:
+        u_r, v_r, _ = right_camera(RIG).vehicle_to_pixel(X, Y, Z)
+        u_l, v_l, d = RIG.vehicle_to_pixel(X, Y, Z)
+        # The new left image is the flipped old right image; the mirrored point is (X, -Y, Z).
+        u_new, v_new, d_new = mirrored.vehicle_to_pixel(X, -Y, Z)
+        assert (u_new, v_new, d_new) == pytest.approx((W - 1 - u_r, v_r, d), abs=1e-9)
+        # The new right camera sees the flipped old left image.
+        u_nr, v_nr, _ = right_camera(mirrored).vehicle_to_pixel(X, -Y, Z)
+        assert (u_nr, v_nr) == pytest.approx((W - 1 - u_l, v_l), abs=1e-9)
+    assert (mirrored.yaw, mirrored.roll, mirrored.pitch) == pytest.approx((-RIG.yaw, -RIG.roll, RIG.pitch))
+    assert mirror_rig(mirrored, W).to_dict() == pytest.approx(RIG.to_dict())
+    flat = RIG.replace(yaw=0.0, roll=0.0)
+    assert mirror_rig(flat, W).ty == pytest.approx(flat.baseline - flat.ty)
+
+
+def test_mirrored_sample_labels_follow_the_geometry(monkeypatch):
+    W, H = SIZE
+    left, right = torch.rand(3, H, W), torch.rand(3, H, W)
+    disparity = np.full((H, W), np.nan, np.float32)
+    disparity[20, 10] = 4.0
+    sample = make_sample(left, right, RIG, disparity, u_ref=12.0, v_ref=25.0, d_ref=3.0, meta={"id": "x"})
+    monkeypatch.setattr(torch, "rand", lambda *a, **k: torch.zeros(()))  # always mirror
+    out = PrepareSample(SIZE, points=3, mirror=True)(sample)
+    assert torch.equal(out["left"], right.flip(-1)) and torch.equal(out["right"], left.flip(-1))
+    X, Y, Z = (float(sample["target"][OUTPUTS.index(n)]) for n in ("X", "Y", "Z"))
+    t = out["target"]
+    assert [float(t[OUTPUTS.index(n)]) for n in ("X", "Y", "Z")] == pytest.approx([X, -Y, Z], abs=1e-5)
+    assert out["ref"].tolist() == pytest.approx([W - 1 - 12.0 + 3.0, 25.0])
+    assert out["size"].tolist() == [W, H]
+    # Dense points move the same way: their 3D points are mirrored.
+    new_rig = mirror_rig(RIG, W)
+    for u, v, d in out["points"].tolist():
+        assert (u, v, d) == pytest.approx((W - 1 - 10 + 4.0, 20.0, 4.0))
+        assert np.array(new_rig.pixel_to_vehicle(u, v, d)) == pytest.approx(
+            np.array(RIG.pixel_to_vehicle(10, 20, 4.0)) * [1, -1, 1])
+
+
+def test_batchnorm_statistics_are_recomputed_exactly():
+    torch.manual_seed(0)
+    data = [torch.randn(4, 3, 5, 5) * 2 + 7 for _ in range(3)]
+
+    class Net(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.bn = torch.nn.BatchNorm2d(3)
+
+        def forward(self, left, right):
+            return self.bn(left)
+
+    net = Net().eval()
+    used = recompute_batchnorm(net, [{"left": x, "right": x} for x in data], max_batches=10)
+    assert used == 3 and not net.training
+    all_x = torch.cat(data)
+    torch.testing.assert_close(net.bn.running_mean, all_x.mean((0, 2, 3)))
+    batch_vars = torch.stack([x.var((0, 2, 3), unbiased=True) for x in data])
+    torch.testing.assert_close(net.bn.running_var, batch_vars.mean(0))
+    assert net.bn.momentum == 0.1
+
+
+def test_learning_rate_schedules():
+    assert lr_factor("onecycle", 0, 100) == pytest.approx(1 / 25)
+    assert lr_factor("onecycle", 30, 100) == pytest.approx(1.0)
+    assert lr_factor("onecycle", 100, 100) == pytest.approx(4e-6)
+    assert lr_factor("onecycle", 500, 100) == pytest.approx(4e-6)  # past the end: stays annealed
+    rising = [lr_factor("onecycle", s, 100) for s in range(31)]
+    falling = [lr_factor("onecycle", s, 100) for s in range(30, 101)]
+    assert rising == sorted(rising) and falling == sorted(falling, reverse=True)
+    assert (lr_factor("cosine", 0, 10), lr_factor("cosine", 5, 10), lr_factor("cosine", 10, 10)) == pytest.approx(
+        (1.0, 0.5, 0.0))
+
+
+def mean_predictor_error(codec, loader) -> float:
+    """The training-mean predictor's validation error: it predicts z = 0 for every standardised output."""
+    total = count = 0.0
+    for batch in loader:
+        z = codec.encode(batch["target"], batch["size"])
+        ok = torch.isfinite(z)
+        total += float(z.abs()[ok].sum())
+        count += float(ok.sum())
+    return total / count
+
+
+def test_end_to_end_training_beats_the_training_mean(dataset, tmp_path):
+    run = tmp_path / "run"
+    summary = train(quick_config("mn-baseline"), dataset, run, split="frames", progress=False)
+    for name in ("best.ckpt", "last.ckpt", "config.yaml", "curves.png"):
+        assert (run / name).is_file(), name
+    assert list(run.glob("logs/version_0/metrics.csv")) and list(run.glob("tensorboard/version_0/events.*"))
+    loaded = load_checkpoint(run / "best.ckpt")
+    datamodule = StereoDataModule(dataset, loaded.config)
+    baseline = mean_predictor_error(loaded.codec, datamodule.val_dataloader())
+    assert summary["val_error"] < 0.95 * baseline, (summary, baseline)
+
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(dataset), "--split", "test",
+                 "--out", str(out), "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("method", "dataset", "split", "n", "nmae", "nmae_paper", "mae", "median_ae", "hfov_acc", "auc"):
+        assert key in metrics, key
+    assert metrics["method"] == "mn-baseline" and metrics["split"] == "test"
+    assert set(metrics["nmae"]) == set(OUTPUTS) and set(metrics["hfov_acc"]) == {"0", "1", "2", "3", "4", "5"}
+    predictions = pd.read_csv(out / "predictions.csv", dtype={"id": str})
+    assert len(predictions) == metrics["n"] > 0
+    # MAE of pitch is reported in degrees.
+    err = (predictions["pred_pitch"] - predictions["true_pitch"]).abs().mean()
+    assert metrics["mae"]["pitch"] == pytest.approx(np.degrees(err), rel=1e-6)
+
+
+def test_resume_continues_from_the_saved_step(dataset, tmp_path):
+    run = tmp_path / "run"
+    config = quick_config("mn-cpl-a", max_epochs=1, recompute_bn=False)
+    first = train(config, dataset, run, progress=False)
+    steps = first["global_step"]
+    assert steps > 0 and torch.load(run / "last.ckpt", weights_only=False)["global_step"] == steps
+    with pytest.raises(StereocalibError, match="--resume"):
+        train(config, dataset, run, progress=False)
+    second = train(config.replace(max_epochs=2), dataset, run, resume=True, progress=False)
+    assert second["global_step"] == 2 * steps
+    logs = [pd.read_csv(p) for p in sorted(run.glob("logs/version_*/metrics.csv"))]
+    assert len(logs) == 2 and logs[1]["step"].min() >= steps
+    # CPL-A weights are logged every epoch and stay away from zero.
+    weights = pd.concat(logs).filter(like="cpl_weight/").dropna()
+    assert len(weights) == 2 and (weights.to_numpy() > 0.5).all()
+
+
+def test_training_is_deterministic_on_cpu(dataset, tmp_path):
+    config = quick_config("sn-cpl-u", max_epochs=1, recompute_bn=False, batch_size=32)
+    states = []
+    for name in ("a", "b"):
+        train(config, dataset, tmp_path / name, progress=False)
+        states.append(load_checkpoint(tmp_path / name / "last.ckpt").model.state_dict())
+    for key, value in states[0].items():
+        assert torch.equal(value, states[1][key]), key
+
+
+def test_split_protocol_is_checked(dataset, tmp_path):
+    assert check_split_protocol(dataset, None) == "frames"
+    with pytest.raises(StereocalibError, match="episodes"):
+        check_split_protocol(dataset, "episodes")
+    code = main(["train", "--config", str(CONFIGS / "mn-cpl-a.yaml"), "--data", str(dataset), "--out",
+                 str(tmp_path / "x"), "--split", "episodes", "--quiet"])
+    assert code == 2
