@@ -75,13 +75,22 @@ class RunSize:
     pairs: int
     size: dict[str, str] = field(default_factory=dict)  # preset -> "WxH" (empty: the preset's default)
     backbone: str = "small"
+    input_size: dict[str, str] = field(default_factory=dict)  # preset -> network input WxH (empty: the config's)
     max_epochs: int = 20
     batch_size: int = 32
 
 
 SIZES: dict[str, RunSize] = {
     # `--quick`: every method on every chosen protocol in about 15 minutes on 2 cores.
-    "quick": RunSize("quick", pairs=400, size={"driving": "96x48", "cvgl": "64x64"}, max_epochs=2),
+    "quick": RunSize(
+        "quick", pairs=400, size={"driving": "96x48", "cvgl": "64x64"},
+        input_size={"driving": "96x48", "cvgl": "64x64"}, max_epochs=2,
+    ),
     # The committed run: sized to finish within a few hours on 2 cores in the background.
-    "full": RunSize("full", pairs=6000, size={"driving": "224x112", "cvgl": "112x112"}, max_epochs=20),
+    # Rendered at the presets' sizes, seen by the network at 128x64 (driving) and 112x112 (cvgl): the `small`
+    # MN trains at about 150 pairs/s at 128x64 on 2 cores, so a cell takes about 10-15 minutes.
+    "full": RunSize(
+        "full", pairs=6000, size={"driving": "224x112", "cvgl": "112x112"}, input_size={"driving": "128x64"},
+        max_epochs=20,
+    ),
 }

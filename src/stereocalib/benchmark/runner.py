@@ -88,26 +88,12 @@ class BenchmarkRunner:
         if not config.is_file():
             raise StereocalibError(f"{config}: no config for method '{method}'")
         run = self.work / "runs" / self.size.name / self.train_key(protocol) / method
-        cmd = _cli(
-            "train",
-            "--config",
-            str(config),
-            "--data",
-            str(data),
-            "--out",
-            str(run),
-            "--backbone",
-            self.size.backbone,
-            "--max-epochs",
-            str(self.size.max_epochs),
-            "--batch-size",
-            str(self.size.batch_size),
-            "--split",
-            protocol.split,
-            "--seed",
-            str(self.seed),
-            *protocol.train_args,
-        )
+        cmd = _cli("train", "--config", str(config), "--data", str(data), "--out", str(run),
+                   "--backbone", self.size.backbone, "--max-epochs", str(self.size.max_epochs),
+                   "--batch-size", str(self.size.batch_size), "--split", protocol.split, "--seed", str(self.seed),
+                   *protocol.train_args)  # fmt: skip
+        if protocol.preset in self.size.input_size:
+            cmd += ["--input-size", self.size.input_size[protocol.preset]]
         if not (run / "done").exists():
             self._run(cmd + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{method}.log")
             atomic_write_text(run / "done", time.strftime("%Y-%m-%d %H:%M:%S\n"))
