@@ -132,3 +132,14 @@ def test_predictions_come_out_at_the_callers_resolution():
     assert float(hi[0, i]) == pytest.approx((float(lo[0, i]) + 0.5) * 10 - 0.5, rel=1e-5)
     i = model.codec.index("baseline")
     assert float(hi[0, i]) == pytest.approx(float(lo[0, i]))
+
+
+def test_constant_label_is_standardised_with_unit_std():
+    """A label constant over the training set (cvgl's yaw = roll = 0) must not get a ~0 std that inflates errors."""
+    targets = torch.randn(50, len(OUTPUTS), dtype=torch.float64).abs() + 1.0
+    targets[:, OUTPUTS.index("roll")] = 0.0
+    sizes = torch.tensor([[112.0, 112.0]]).expand(50, 2)
+    codec = TargetCodec(OUTPUTS).fit(targets, sizes)
+    assert codec.std[codec.index("roll")].item() == 1.0
+    assert codec.std[codec.index("baseline")].item() == pytest.approx(targets[:, OUTPUTS.index("baseline")].std(
+        unbiased=False).item(), rel=1e-5)

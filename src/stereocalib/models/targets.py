@@ -34,7 +34,8 @@ from stereocalib.params import OUTPUTS
 _LOG_RATIO = {"fx": 0, "fy": 1, "disparity": 0}
 #: Outputs mapped through (value + 0.5) / image side.
 _CENTRE_RATIO = {"u0": 0, "v0": 1}
-#: Smallest standard deviation used to standardise (a constant label, e.g. roll = 0, must not divide by 0).
+#: A label whose training-set standard deviation is below this is constant (e.g. yaw = roll = 0 in the cvgl
+#: preset): it is standardised with std 1 instead, so a tiny prediction error is not blown up into a huge loss.
 MIN_STD = 1e-6
 #: Bound on log(value / side) when decoding (exp(30) ~ 1e13: finite in float32, never zero).
 LOG_LIMIT = 30.0
@@ -97,7 +98,8 @@ class TargetCodec(nn.Module):
         mean = torch.where(finite, q, 0.0).sum(0) / count
         var = torch.where(finite, (q - mean) ** 2, 0.0).sum(0) / count
         self.mean.copy_(mean.float())
-        self.std.copy_(var.sqrt().clamp(min=MIN_STD).float())
+        std = var.sqrt()
+        self.std.copy_(torch.where(std < MIN_STD, torch.ones_like(std), std).float())
         return self
 
     def encode(self, target: Tensor, size: Tensor) -> Tensor:
