@@ -218,3 +218,34 @@ def test_split_protocol_is_checked(dataset, tmp_path):
     code = main(["train", "--config", str(CONFIGS / "mn-cpl-a.yaml"), "--data", str(dataset), "--out",
                  str(tmp_path / "x"), "--split", "episodes", "--quiet"])
     assert code == 2
+
+
+def test_average_predicts_the_arithmetic_training_mean(dataset, tmp_path):
+    """Average-FoV: no optimisation; every prediction is the training-set mean (fx per image width)."""
+    from stereocalib.synth.dataset import read_labels
+
+    run = tmp_path / "avg"
+    summary = train(TrainConfig.load(CONFIGS / "average.yaml"), dataset, run, progress=False)
+    assert summary["epochs"] == 0 and (run / "best.ckpt").is_file() and (run / "last.ckpt").is_file()
+    labels = read_labels(dataset)
+    train_rows = labels[labels["split"] == "train"]
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(dataset), "--out", str(out),
+                 "--quiet"]) == 0
+    predictions = pd.read_csv(out / "predictions.csv", dtype={"id": str})
+    for name in ("fx", "u0", "baseline", "pitch", "tz", "disparity"):
+        assert predictions[f"pred_{name}"].to_numpy() == pytest.approx(train_rows[name].mean(), rel=1e-5), name
+    assert json.loads((out / "metrics.json").read_text())["method"] == "average"
+
+
+@pytest.mark.parametrize("method", ["deep-homo", "deep-calib"])
+def test_comparison_networks_train_and_use_their_inputs(dataset, tmp_path, method):
+    config = quick_config(method, max_epochs=1, recompute_bn=False)
+    assert config.method == method
+    summary = train(config, dataset, tmp_path / method, progress=False)
+    assert summary["global_step"] > 0 and np.isfinite(summary["val_error"])
+    model = load_checkpoint(tmp_path / method / "best.ckpt").model
+    left, right = torch.rand(2, 3, *SIZE[::-1]), torch.rand(2, 3, *SIZE[::-1])
+    changed = model(left, right + 0.3)
+    # Deep-Calib sees the left image only; Deep-Homo sees both.
+    assert torch.equal(changed, model(left, right)) == (method == "deep-calib")

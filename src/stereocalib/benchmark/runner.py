@@ -22,6 +22,15 @@ from stereocalib.benchmark.protocols import Protocol, RunSize
 from stereocalib.errors import StereocalibError
 
 
+def swaps_backbone(config: Path) -> bool:
+    """Whether the run size's backbone replaces the config's: not for methods defined by their network
+    (Deep-Homo's HomographyNet) or that have none (Average)."""
+    from stereocalib.training.config import TrainConfig
+
+    c = TrainConfig.load(config)
+    return c.arch != "average" and c.backbone != "homographynet"
+
+
 def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "stereocalib", *args]
 
@@ -89,9 +98,10 @@ class BenchmarkRunner:
             raise StereocalibError(f"{config}: no config for method '{method}'")
         run = self.work / "runs" / self.size.name / self.train_key(protocol) / method
         cmd = _cli("train", "--config", str(config), "--data", str(data), "--out", str(run),
-                   "--backbone", self.size.backbone, "--max-epochs", str(self.size.max_epochs),
-                   "--batch-size", str(self.size.batch_size), "--split", protocol.split, "--seed", str(self.seed),
-                   *protocol.train_args)  # fmt: skip
+                   "--max-epochs", str(self.size.max_epochs), "--batch-size", str(self.size.batch_size),
+                   "--split", protocol.split, "--seed", str(self.seed), *protocol.train_args)  # fmt: skip
+        if swaps_backbone(config):
+            cmd += ["--backbone", self.size.backbone]
         if protocol.preset in self.size.input_size:
             cmd += ["--input-size", self.size.input_size[protocol.preset]]
         if not (run / "done").exists():

@@ -28,6 +28,7 @@ def register(sub) -> None:
     p.add_argument("--pairs", type=int, help="override the pairs per dataset of the run size")
     p.add_argument("--max-epochs", type=int, help="override the epochs of the run size")
     p.add_argument("--backbone", help="override the backbone of the run size")
+    p.add_argument("--batch-size", type=int, help="override the batch size of the run size")
     p.add_argument(
         "--results", type=Path, help="results folder (default benchmarks/results, quick: benchmarks/quick/results)"
     )
@@ -44,7 +45,12 @@ def run(args) -> int:
     size = SIZES["quick" if args.quick else "full"]
     overrides = {
         k: v
-        for k, v in (("pairs", args.pairs), ("max_epochs", args.max_epochs), ("backbone", args.backbone))
+        for k, v in (
+            ("pairs", args.pairs),
+            ("max_epochs", args.max_epochs),
+            ("backbone", args.backbone),
+            ("batch_size", args.batch_size),
+        )
         if v is not None
     }
     if overrides:

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from stereocalib.atomic import atomic_open
 from stereocalib.errors import StereocalibError
 
 CHECKPOINTS = ("best.ckpt", "last.ckpt")
@@ -108,6 +109,8 @@ def train(
     module = CalibrationModule(config.to_dict())
     module.model.codec.fit(*label_targets(datamodule.train_set))
     config.save(out / "config.yaml")
+    if config.arch == "average":
+        return _fit_average(module, datamodule, out)
 
     on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
     best = ModelCheckpoint(dirpath=out, filename="best", monitor=MONITOR, mode="min", save_last=True,
@@ -141,6 +144,27 @@ def train(
             summary.update(val_error=after, bn_recomputed=True)
     plot_curves(out)
     return summary
+
+
+def _fit_average(module, datamodule, out: Path) -> dict[str, Any]:
+    """The Average-FoV comparison: no optimisation, the training-set mean of every output, saved in the same
+    checkpoint format (best.ckpt = last.ckpt) so evaluate, predict and export treat it like any model."""
+    import torch
+
+    from stereocalib.training.checkpoint import PREFIX, load_checkpoint
+    from stereocalib.training.data import label_targets
+    from stereocalib.training.module import validation_error
+
+    module.model.fit_average(*label_targets(datamodule.train_set))
+    ckpt = {"state_dict": {PREFIX + k: v for k, v in module.model.state_dict().items()},
+            "hyper_parameters": {"config": module.config.to_dict()}, "epoch": 0, "global_step": 0,
+            "stereocalib": {"average": "training-set mean, no optimisation"}}
+    for name in CHECKPOINTS:
+        with atomic_open(out / name, "wb") as fh:
+            torch.save(ckpt, fh)
+    error = validation_error(load_checkpoint(out / "best.ckpt").model, datamodule.val_dataloader())
+    return {"best": str(out / "best.ckpt"), "epochs": 0, "global_step": 0, "val_error": error,
+            "val_error_mean_predictor": error, "bn_recomputed": False}
 
 
 def run(args) -> int:

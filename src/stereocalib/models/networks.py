@@ -2,6 +2,8 @@
 
 - MN: one backbone per image (unshared; ``shared=True`` gives a Siamese variant), features concatenated.
 - SN: the two images stacked as 6 channels into one backbone.
+- single: the left image only (the paper's Deep-Calib comparison: a SingleNet).
+- average: no image input; always predicts the training-set mean of every output (the Average-FoV comparison).
 Hard parameter sharing: the backbone features feed one small regressor head per output. The network outputs
 standardised targets (:mod:`stereocalib.models.targets`); :meth:`CalibrationNet.predict` decodes them to real
 units at any image size, and :meth:`CalibrationNet.loss` applies the model's own loss (:mod:`stereocalib.losses`).
@@ -19,7 +21,10 @@ from stereocalib.models.backbones import build_backbone
 from stereocalib.models.targets import TargetCodec
 from stereocalib.params import OUTPUTS, POINT
 
-ARCHS = ("mn", "sn")
+ARCHS = ("mn", "sn", "single", "average")
+#: Output layers: ``mlp`` = one Dense 120-84-1 head per output (the paper's); ``linear`` = one dense layer to all
+#: outputs (HomographyNet's regression layer, for Deep-Homo).
+HEADS = ("mlp", "linear")
 #: Smallest per-axis normaliser of the CPL's 3D errors, metres.
 MIN_POINT_SCALE = 0.1
 
@@ -38,14 +43,15 @@ class Head(nn.Module):
 class CalibrationNet(nn.Module):
     """MN or SN calibration network with its target codec and loss.
 
-    arch: ``mn`` | ``sn``; backbone: a name of :data:`stereocalib.models.backbones.BACKBONES`; shared: MN with
-    one backbone for both images; outputs: predicted names (subset of OUTPUTS); loss: ``baseline`` | ``cpl-u`` |
-    ``cpl-a``; min_disparity: px guard of the CPL layers.
+    arch: one of :data:`ARCHS`; backbone: a name of :data:`stereocalib.models.backbones.BACKBONES`; shared: MN
+    with one backbone for both images; outputs: predicted names (subset of OUTPUTS); loss: ``baseline`` |
+    ``cpl-u`` | ``cpl-a``; min_disparity: px guard of the CPL layers; head: one of :data:`HEADS`.
+    For ``average`` the buffer ``constant`` holds the standardised training mean (set by :meth:`fit_average`).
     """
 
     def __init__(
         self, arch: str = "mn", backbone: str = "small", *, pretrained: bool = False, shared: bool = False,
-        outputs: Sequence[str] = OUTPUTS, loss: str = "cpl-a", min_disparity: float = 1e-3,
+        outputs: Sequence[str] = OUTPUTS, loss: str = "cpl-a", min_disparity: float = 1e-3, head: str = "mlp",
     ) -> None:
         super().__init__()
         if arch not in ARCHS:
@@ -53,16 +59,28 @@ class CalibrationNet(nn.Module):
         missing = [n for n in POINT if n not in outputs]
         if missing:
             raise ValueError(f"outputs must include the 3D point {POINT} (missing {missing})")
+        if head not in HEADS:
+            raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
         self.arch = arch
         self.codec = TargetCodec(outputs)
-        if arch == "sn":
-            self.backbones = nn.ModuleList([build_backbone(backbone, 6, pretrained)])
-            features = self.backbones[0].features
+        n = len(self.codec.names)
+        self.register_buffer("constant", torch.zeros(n) if arch == "average" else None)
+        if arch == "average":
+            self.backbones, self.heads = nn.ModuleList(), nn.ModuleList()
         else:
-            count = 1 if shared else 2
-            self.backbones = nn.ModuleList([build_backbone(backbone, 3, pretrained) for _ in range(count)])
-            features = 2 * self.backbones[0].features
-        self.heads = nn.ModuleList([Head(features) for _ in self.codec.names])
+            if arch == "sn":
+                self.backbones = nn.ModuleList([build_backbone(backbone, 6, pretrained)])
+                features = self.backbones[0].features
+            elif arch == "single":
+                self.backbones = nn.ModuleList([build_backbone(backbone, 3, pretrained)])
+                features = self.backbones[0].features
+            else:
+                count = 1 if shared else 2
+                self.backbones = nn.ModuleList([build_backbone(backbone, 3, pretrained) for _ in range(count)])
+                features = 2 * self.backbones[0].features
+            self.heads = nn.ModuleList(
+                [Head(features) for _ in self.codec.names] if head == "mlp" else [nn.Linear(features, n)]
+            )
         self.criterion = CalibrationLoss(loss, self.codec.names, min_disparity)
 
     @property
@@ -71,6 +89,8 @@ class CalibrationNet(nn.Module):
 
     def features(self, left: Tensor, right: Tensor) -> Tensor:
         """Images (B, 3, H, W) in [0, 1] -> shared features (B, F)."""
+        if self.arch == "single":
+            return self.backbones[0](left)
         if self.arch == "sn":
             return self.backbones[0](torch.cat([left, right], 1))
         if len(self.backbones) == 1:
@@ -80,8 +100,19 @@ class CalibrationNet(nn.Module):
 
     def forward(self, left: Tensor, right: Tensor) -> Tensor:
         """Standardised predictions (B, n) in :attr:`names` order."""
+        if self.arch == "average":
+            return self.constant.to(left.dtype).expand(left.shape[0], -1)
         f = self.features(left, right)
+        if len(self.heads) == 1 and isinstance(self.heads[0], nn.Linear):
+            return self.heads[0](f)
         return torch.stack([head(f) for head in self.heads], -1)
+
+    @torch.no_grad()
+    def fit_average(self, targets: Tensor, sizes: Tensor) -> None:
+        """``average`` arch: set the constant prediction to the arithmetic training-set mean of every output
+        (of fx / W, fy / H, (u0 + 0.5) / W, (v0 + 0.5) / H and disparity / W for the image-size-dependent ones,
+        so it holds at any resolution). Fit the codec first."""
+        self.constant.copy_(self.codec.arithmetic_mean_z(targets, sizes))
 
     def predict(self, left: Tensor, right: Tensor, size: Tensor) -> Tensor:
         """Predictions in real units (B, n) (px, m, rad) for images of ``size`` (B, 2) = (W, H) px.

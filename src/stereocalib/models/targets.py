@@ -102,6 +102,22 @@ class TargetCodec(nn.Module):
         self.std.copy_(torch.where(std < MIN_STD, torch.ones_like(std), std).float())
         return self
 
+    @torch.no_grad()
+    def arithmetic_mean_z(self, targets: Tensor, sizes: Tensor) -> Tensor:
+        """Standardised outputs (n,) that decode to the arithmetic mean of the labels (N, len(OUTPUTS)), taken
+        per image side for the size-dependent outputs (mean of fx / W, not of log(fx / W)); NaN ignored."""
+        targets, sizes = targets.double(), sizes.double()
+        q = []
+        for n, c in zip(self.names, self.columns):
+            value = targets[:, c]
+            if n in _LOG_RATIO:
+                value = value / sizes[:, _LOG_RATIO[n]]
+            elif n in _CENTRE_RATIO:
+                value = (value + 0.5) / sizes[:, _CENTRE_RATIO[n]]
+            mean = value[torch.isfinite(value)].mean() if torch.isfinite(value).any() else torch.tensor(0.0)
+            q.append(torch.log(mean.clamp(min=1e-30)) if n in _LOG_RATIO else mean)
+        return ((torch.stack(q) - self.mean.double()) / self.std.double()).float()
+
     def encode(self, target: Tensor, size: Tensor) -> Tensor:
         """Real labels (B, len(OUTPUTS)) -> standardised targets (B, n); NaN stays NaN."""
         return (self.scale_free(target, size) - self.mean.to(target.dtype)) / self.std.to(target.dtype)

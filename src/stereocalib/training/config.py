@@ -14,7 +14,7 @@ from stereocalib.atomic import atomic_write_text
 from stereocalib.errors import StereocalibError
 from stereocalib.losses import LOSSES
 from stereocalib.models.backbones import BACKBONES
-from stereocalib.models.networks import ARCHS
+from stereocalib.models.networks import ARCHS, HEADS
 from stereocalib.params import OUTPUTS, PAPER_PARAMS, POINT
 
 #: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13.
@@ -26,7 +26,9 @@ LR_SCHEDULES = ("constant", "onecycle", "cosine")
 class TrainConfig:
     """Everything a training run needs besides the data folder (defaults: the paper's Adam 1e-3, batch 16).
 
-    method: name written into metrics.json (e.g. ``mn-cpl-a``); arch: ``mn`` | ``sn``; shared: MN with one
+    method: name written into metrics.json (e.g. ``mn-cpl-a``); arch: ``mn`` | ``sn`` | ``single`` (left image
+    only, Deep-Calib) | ``average`` (the training-set mean, no training); head: ``mlp`` (the paper's Dense
+    120-84-1 per output) | ``linear`` (one dense layer, Deep-Homo); shared: MN with one
     backbone for both images (Siamese); backbone / pretrained: see :mod:`stereocalib.models.backbones`;
     loss: ``baseline`` | ``cpl-u`` | ``cpl-a``; outputs: ``all`` (15) | ``paper`` (13, the cvgl protocol);
     points: CPL points per sample (1 = the reference pixel; K > 1 adds K - 1 pixels from the true disparity map);
@@ -40,6 +42,7 @@ class TrainConfig:
     method: str = "mn-cpl-a"
     arch: str = "mn"
     shared: bool = False
+    head: str = "mlp"
     backbone: str = "small"
     pretrained: bool = False
     loss: str = "cpl-a"
@@ -64,8 +67,8 @@ class TrainConfig:
         self.validate()
 
     def validate(self) -> None:
-        choices = {"arch": ARCHS, "backbone": tuple(BACKBONES), "loss": LOSSES, "outputs": tuple(OUTPUT_SETS),
-                   "lr_schedule": LR_SCHEDULES}
+        choices = {"arch": ARCHS, "head": HEADS, "backbone": tuple(BACKBONES), "loss": LOSSES,
+                   "outputs": tuple(OUTPUT_SETS), "lr_schedule": LR_SCHEDULES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")

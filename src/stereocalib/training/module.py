@@ -30,6 +30,7 @@ def build_model(config: TrainConfig, pretrained: bool | None = None) -> Calibrat
     return CalibrationNet(
         config.arch, config.backbone, pretrained=config.pretrained if pretrained is None else pretrained,
         shared=config.shared, outputs=config.output_names, loss=config.loss, min_disparity=config.min_disparity,
+        head=config.head,
     )
 
 

@@ -1,0 +1,50 @@
+"""`stereocalib benchmark` end to end at a tiny size: cells, resumption, tables with the paper's numbers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from stereocalib.benchmark.tables import load_results, protocol_tables
+from stereocalib.cli import main
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
+    args = ["benchmark", "--quick", "--pairs", "40", "--max-epochs", "1", "--batch-size", "8",
+            "--protocols", "driving-episodes",
+            "--methods", "average,mn-cpl-a", "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
+            "--configs", str(CONFIGS), "--workers", "1"]
+    assert main(args) == 0
+    results = load_results(tmp_path / "results")
+    assert set(results["driving-episodes"]) == {"average", "mn-cpl-a"}
+    for method, metrics in results["driving-episodes"].items():
+        assert metrics["method"] == method and metrics["split"] == "test" and metrics["n"] > 0
+        cell = json.loads((tmp_path / "results" / "driving-episodes" / method / "cell.json").read_text())
+        assert cell["size"] == "quick" and cell["commands"][0].startswith("stereocalib train")
+    tables = (tmp_path / "results" / "tables.md").read_text()
+    assert "Table 1: NMAE" in tables and "| average |" in tables and "| mn-cpl-a |" in tables
+    capsys.readouterr()
+    assert main(args) == 0  # a rerun skips every finished cell
+    assert capsys.readouterr().err.count("done, skipping") == 2
+
+
+def test_tables_put_the_paper_beside_cvgl_results():
+    metrics = {"nmae": {"fx": 0.1}, "nmae_paper": {"fx": 0.1}, "hfov_acc": {str(t): 0.5 for t in range(6)},
+               "auc": {"1": 0.1, "5": 0.4, "10": 0.6}, "mae": {"fx": 1.0}, "median_ae": {"fx": 0.8}, "n": 10}
+    text = protocol_tables(Path("/nonexistent"), "cvgl-frames", {"mn-cpl-a": metrics})
+    assert "paper: mn-cpl-a" in text and "0.005" in text  # the paper's Table 1 MN-CPL-A fx
+
+
+def test_unknown_protocol_is_one_line_error(capsys):
+    assert main(["benchmark", "--protocols", "kitti-frames", "--configs", str(CONFIGS)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown protocol" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("method", ["average", "deep-homo", "deep-calib"])
+def test_comparison_configs_exist(method):
+    assert (CONFIGS / f"{method}.yaml").is_file()
