@@ -37,6 +37,7 @@ def register(sub) -> None:
     p.add_argument("--split", choices=("frames", "episodes"),
                    help="the split protocol you expect; checked against the dataset's meta.json")
     p.add_argument("--seed", type=int, help="override seed")
+    p.add_argument("--towns", help="train and validate on these town styles only, comma-separated (e.g. 1)")
     p.add_argument("--num-workers", type=int, help="DataLoader worker processes (override num_workers)")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.ckpt")
     p.add_argument("--accelerator", default="auto", help="Lightning accelerator: auto, cpu, gpu (default auto)")
@@ -45,6 +46,16 @@ def register(sub) -> None:
     p.add_argument("--num-nodes", type=int, default=1, help="nodes for multi-node DDP (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+
+
+def parse_towns(text: str | None) -> list[int] | None:
+    """``--towns 1,2`` -> [1, 2]; None stays None."""
+    if text is None:
+        return None
+    try:
+        return [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise StereocalibError(f"--towns {text!r}: expected town numbers like 1 or 1,2") from None
 
 
 def _devices(text: str):
@@ -179,8 +190,10 @@ def run(args) -> int:
     else:
         config = TrainConfig.load(args.config)
     input_size = list(parse_size(args.input_size)) if args.input_size else None
+    towns = parse_towns(args.towns)
     config = config.replace(input_size=input_size, backbone=args.backbone, max_epochs=args.max_epochs,
-                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, num_workers=args.num_workers)
+                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, num_workers=args.num_workers,
+                            towns=towns)
     config.validate()
     summary = train(config, args.data, out, resume=args.resume, split=args.split, accelerator=args.accelerator,
                     devices=_devices(args.devices), strategy=args.strategy, num_nodes=args.num_nodes,

@@ -28,7 +28,7 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -437,7 +437,10 @@ class SyntheticDataset(Dataset):
     image size), images and the disparity map from the PNGs (invalid disparity -> NaN). ``meta`` of a sample: id,
     index, episode, frame, town, split, preset and the four file paths. ``cache=True`` keeps decoded samples in
     memory (per process, so per DataLoader worker); ``transform`` is applied to a shallow copy of the cached dict
-    on every access, so it must not modify the tensors in place.
+    on every access, so it must not modify the tensors in place. ``towns``: keep only pairs of these town
+    styles (the cross-town protocol). ``synth_right``: replace each right view by one synthesised from the left
+    image and its exact disparity (:func:`stereocalib.synth.warp.synthesize_right`, the paper's real-data
+    protocol).
     """
 
     def __init__(
@@ -446,6 +449,8 @@ class SyntheticDataset(Dataset):
         split: str | None = None,
         cache: bool = False,
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        towns: Sequence[int] | None = None,
+        synth_right: bool = False,
     ) -> None:
         self.root = Path(root)
         self.meta = read_meta(self.root)
@@ -454,7 +459,10 @@ class SyntheticDataset(Dataset):
             if split not in SPLITS:
                 raise StereocalibError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)} or None")
             labels = labels[labels["split"] == split]
+        if towns:
+            labels = labels[labels["town"].isin([int(t) for t in towns])]
         self.split = split
+        self.synth_right = synth_right
         self.labels = labels.reset_index(drop=True)
         self._rows = self.labels.to_dict("records")
         self._cache: dict[int, dict[str, Any]] | None = {} if cache else None
@@ -478,11 +486,18 @@ class SyntheticDataset(Dataset):
             "preset": self.meta["preset"],
             **{k: str(p) for k, p in paths.items()},
         }
+        left, disparity = read_png(paths["left"]), decode_disparity(read_png(paths["disparity"]))
+        if self.synth_right:
+            from stereocalib.synth.warp import synthesize_right
+
+            right, meta["synth_right"] = synthesize_right(left, disparity)[0], True
+        else:
+            right = read_png(paths["right"])
         return make_sample(
-            read_png(paths["left"]),
-            read_png(paths["right"]),
+            left,
+            right,
             rig,
-            disparity=decode_disparity(read_png(paths["disparity"])),
+            disparity=disparity,
             u_ref=float(row["u_ref"]),
             v_ref=float(row["v_ref"]),
             d_ref=float(row["disparity"]),

@@ -36,7 +36,8 @@ class TrainConfig:
     resized, labels are scale-free so nothing else changes); lr_schedule: ``constant`` | ``onecycle`` |
     ``cosine``; patience: early-stopping epochs without a better validation error; mirror: the mirror-and-swap
     augmentation; recompute_bn: re-estimate BatchNorm statistics over the training set after training;
-    bn_batches: at most this many training batches for it.
+    bn_batches: at most this many training batches for it; towns: train and validate on these town styles only
+    (empty: all; the cross-town protocol trains on town 1).
     """
 
     method: str = "mn-cpl-a"
@@ -62,6 +63,7 @@ class TrainConfig:
     seed: int = 0
     num_workers: int = 0
     cache: bool = False
+    towns: list[int] = dataclasses.field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.validate()

@@ -105,11 +105,13 @@ class PrepareSample:
         return out
 
 
-def open_dataset(root: str | os.PathLike, split: str | None, transform=None, cache: bool = False):
-    """A dataset folder (currently the synthetic format of :mod:`stereocalib.synth.dataset`) as a Dataset."""
+def open_dataset(root: str | os.PathLike, split: str | None, transform=None, cache: bool = False, towns=None,
+                 synth_right: bool = False):
+    """A dataset folder (the synthetic format of :mod:`stereocalib.synth.dataset`) as a Dataset; ``towns`` keeps
+    only those town styles, ``synth_right`` synthesises the right views from the left ones."""
     from stereocalib.synth.dataset import SyntheticDataset
 
-    return SyntheticDataset(root, split=split, cache=cache, transform=transform)
+    return SyntheticDataset(root, split=split, cache=cache, transform=transform, towns=towns, synth_right=synth_right)
 
 
 def label_targets(dataset) -> tuple[torch.Tensor, torch.Tensor]:
@@ -144,8 +146,9 @@ class StereoDataModule(L.LightningDataModule):
         self.config = config
         size = tuple(config.input_size)
         self.train_set = open_dataset(self.root, "train", PrepareSample(size, config.points, config.mirror),
-                                      cache=config.cache)
-        self.val_set = open_dataset(self.root, "val", PrepareSample(size, config.points, False), cache=config.cache)
+                                      cache=config.cache, towns=config.towns)
+        self.val_set = open_dataset(self.root, "val", PrepareSample(size, config.points, False), cache=config.cache,
+                                    towns=config.towns)
         for name, ds in (("train", self.train_set), ("val", self.val_set)):
             if len(ds) == 0:
                 raise StereocalibError(f"{self.root}: the {name} split is empty; generate more pairs")
@@ -167,7 +170,8 @@ class StereoDataModule(L.LightningDataModule):
     def bn_dataloader(self) -> DataLoader:
         """Training pairs in a fixed order without augmentation, for re-estimating BatchNorm statistics."""
         size = tuple(self.config.input_size)
-        plain = open_dataset(self.root, "train", PrepareSample(size, 1, False), cache=self.config.cache)
+        plain = open_dataset(self.root, "train", PrepareSample(size, 1, False), cache=self.config.cache,
+                             towns=self.config.towns)
         return self._loader(plain, shuffle=False)
 
     def steps_per_epoch(self) -> int:
