@@ -188,3 +188,14 @@ def test_motorcycle_pair_in_its_own_pixels_and_half_resolution_halves_fx(files, 
     # In the images' own pixels: the tiny model's statistics (fx / W about 1.2) put fx near the true value; at
     # the network's 64 px input it would be about 75 px. (Its accuracy is the benchmark's business.)
     assert MOTORCYCLE_FX / 2 < a["intrinsic"]["fx"] < 2 * MOTORCYCLE_FX
+
+
+def test_refine_on_a_textureless_pair_falls_back_with_a_warning(tmp_path, files):
+    """--refine on a pair with no ground to see: the network's estimate, a warning, never a crash."""
+    flat = np.full((96, 192, 3), 128, np.uint8)
+    left, right = save(tmp_path / "l.png", flat), save(tmp_path / "r.png", flat)
+    r = run_cli(left, right, "--model", files["ckpt"], "--refine")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["refine"]["used"] is False and out["refine"]["warnings"]
+    assert "warning: ground-plane fit not used" in r.stderr

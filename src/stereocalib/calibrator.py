@@ -108,6 +108,24 @@ def validation_loader(data: str | os.PathLike, input_size: tuple[int, int], batc
     return DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate)
 
 
+def refined(left: np.ndarray, right: np.ndarray, rig: StereoRig) -> StereoRig:
+    """A network estimate refined by the pair's geometry (:func:`stereocalib.refine.refine`), prior sigmas =
+    its uncertainty; ``extra`` keeps the network's keys, updates ``uncertainty`` and adds ``refine``."""
+    from stereocalib.refine import refine
+
+    result = refine(left, right, rig, prior_sigma=rig.extra["uncertainty"])
+    ground = result.diagnostics.get("ground", {})
+    extra = dict(rig.extra)
+    extra["uncertainty"] = {**rig.extra["uncertainty"],
+                            **{k: v for k, v in result.sigma.items() if math.isfinite(v)}}
+    extra["refine"] = {
+        "used": bool(ground.get("reliable")), "reason": ground.get("reason"),
+        "inlier_ratio": ground.get("inlier_ratio"), "residual_m": ground.get("residual_m"),
+        "ground": {k: ground.get(k) for k in ("pitch", "roll", "tz")}, "warnings": list(result.warnings),
+    }
+    return StereoRig(**result.rig.to_dict(), extra=extra)
+
+
 class Calibrator:
     """A trained calibration network ready to calibrate stereo pairs of any size.
 
@@ -233,7 +251,7 @@ class Calibrator:
             extra["disparity"] = estimate["disparity"]
         return StereoRig(**rig.to_dict(), extra=extra)
 
-    def predict(self, left: Any, right: Any) -> StereoRig:
+    def predict(self, left: Any, right: Any, refine: bool = False) -> StereoRig:
         """Calibrate one rectified pair: paths, PIL images or numpy (H, W, 3) uint8 arrays of equal size.
 
         Returns the rig at the images' own resolution (px, m, rad; fields the network does not predict NaN)
@@ -241,13 +259,19 @@ class Calibrator:
         real units, angles in radians; see :mod:`stereocalib.uncertainty` for what it means}, ``image_size``
         [W, H], ``disparity`` (px, at the model's reference pixel), ``uncertainty_parts`` {"validation",
         "mirror"} and ``uncertainty_source``.
+
+        ``refine``: the network's estimate is the prior of :func:`stereocalib.refine.refine` (SGBM disparity and
+        a RANSAC ground-plane fit for pitch, roll and height, fused by their uncertainties); ``extra["refine"]``
+        then reports the fit (reliable, reason, inlier ratio, residual) and its warnings, e.g. a fallback to the
+        prior when no ground is visible.
         """
         a, b = as_rgb(left, "left image"), as_rgb(right, "right image")
         what = f"{left} and {right}" if isinstance(left, str | os.PathLike) else "left and right images"
         check_pair(a, b, what)
         size = (a.shape[1], a.shape[0])
         values, mirror = self._estimate(self.network_input(a)[None], self.network_input(b)[None], [size])
-        return self._rig(values[0], mirror[0], size)
+        rig = self._rig(values[0], mirror[0], size)
+        return refined(a, b, rig) if refine else rig
 
     def fuse(self, rigs: list[StereoRig]) -> StereoRig:
         """One calibration from per-frame estimates of one rig (same image size), weighted by their uncertainty."""
@@ -265,6 +289,7 @@ class Calibrator:
 
     def predict_sequence(
         self, pairs: Iterable, progress: bool = True, on_error: Callable[[str, str], None] | None = None,
+        refine: bool = False,
     ) -> tuple[StereoRig, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused rig, one FrameEstimate per pair).
 
@@ -272,7 +297,8 @@ class Calibrator:
         right). A pair that cannot be used (unreadable, mismatched, too small, another size than the first
         usable frame) is skipped and reported through ``on_error(name, message)``; if none is usable, a
         StereocalibError. The fused rig's ``extra`` has ``hfov_deg``, ``uncertainty``, ``image_size`` and
-        ``frames`` (frames used); the fusion is described in :mod:`stereocalib.uncertainty`.
+        ``frames`` (frames used); the fusion is described in :mod:`stereocalib.uncertainty`. ``refine``: each
+        frame is refined by its own geometry before fusing (see :meth:`predict`).
         """
         items = list(pairs)
         if not items:
@@ -282,7 +308,7 @@ class Calibrator:
         for index, item in enumerate(tqdm(items, disable=not progress, file=sys.stderr, unit="pair", desc="predict")):
             name, left, right = item if len(item) == 3 else (str(index), *item)
             try:
-                rig = self.predict(left, right)
+                rig = self.predict(left, right, refine=refine)
                 if size is None:
                     size = rig.extra["image_size"]
                 elif rig.extra["image_size"] != size:

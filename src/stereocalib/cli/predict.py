@@ -51,12 +51,25 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output only (no summary, no progress bar)")
     p.add_argument("--no-mirror", action="store_true",
                    help="skip the mirrored-pair pass (about 2x faster; the uncertainty then lacks its mirror part)")
+    p.add_argument("--refine", action="store_true",
+                   help="refine pitch, roll and height with the pair's own geometry (SGBM disparity and a RANSAC "
+                   "ground-plane fit, fused with the network by their uncertainties; falls back to the network, "
+                   "with a warning, when no ground is visible)")
     p.add_argument("--per-frame", metavar="FILE.csv", help="sequence mode: write each frame's estimate to a CSV")
     p.set_defaults(func=run)
 
 
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+def _json_safe(value: Any) -> Any:
+    """Nested dicts/lists with non-finite floats replaced by None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return _finite(value) if isinstance(value, float) else value
 
 
 def result_rig(rig: StereoRig, model: str) -> StereoRig:
@@ -70,6 +83,8 @@ def result_rig(rig: StereoRig, model: str) -> StereoRig:
     }
     if "frames" in rig.extra:
         extra["frames"] = rig.extra["frames"]
+    if "refine" in rig.extra:
+        extra["refine"] = _json_safe(rig.extra["refine"])
     return StereoRig(**rig.to_dict(), extra=extra)
 
 
@@ -86,6 +101,12 @@ def summary(rig: StereoRig, what: str, model: str, source: str) -> str:
         lines.append(f"  {name:<10}{value * scale:>12.4f}{sigma_text:>12} {unit}")
     lines.append(f"  {'hfov':<10}{rig.extra['hfov_deg']:>12.4f}{'':>12} deg")
     lines.append(f"  1-sigma from: {source}; see `stereocalib predict --help`")
+    refine = rig.extra.get("refine")
+    if refine:
+        if refine["used"]:
+            lines.append(f"  refined by the ground plane: inlier ratio {refine['inlier_ratio']:.2f}, residual "
+                         f"{refine['residual_m'] * 100:.1f} cm")
+        lines += [f"  warning: {w}" for w in refine["warnings"]]
     return "\n".join(lines)
 
 
@@ -142,13 +163,13 @@ def run(args) -> int:
             tqdm.write(f"stereocalib predict: skipped frame {name}: {message}", file=sys.stderr)
 
         rig, frames = calibrator.predict_sequence([(n, str(a), str(b)) for n, a, b in pairs],
-                                                  progress=not args.json, on_error=report)
+                                                  progress=not args.json, on_error=report, refine=args.refine)
         skipped = sum(f.rig is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"
         if args.per_frame:
             atomic_write_text(args.per_frame, per_frame_csv(frames))
     else:
-        rig = calibrator.predict(left, right)
+        rig = calibrator.predict(left, right, refine=args.refine)
 
     out = result_rig(rig, model)
     w, h = out.extra["image_size"]["width"], out.extra["image_size"]["height"]
