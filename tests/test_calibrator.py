@@ -13,11 +13,11 @@ from PIL import Image
 import stereocalib.calibrator as calibrator_module
 from stereocalib.calibrator import NO_SHIPPED_MODEL, Calibrator, as_rgb
 from stereocalib.data.sample import target_vector
+from stereocalib.data.transforms import mirror_rig, resize
 from stereocalib.errors import StereocalibError
 from stereocalib.params import RIG_FIELDS
 from stereocalib.rig import StereoRig
 from stereocalib.training.config import TrainConfig
-from stereocalib.training.data import mirror_rig, resize
 from stereocalib.training.module import CalibrationModule
 from stereocalib.uncertainty import GAUSSIAN_SIGMA_PER_MAE, fuse_frames, measure, real_sigma
 

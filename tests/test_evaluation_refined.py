@@ -219,8 +219,8 @@ def average_checkpoint(dataset, tmp_path_factory):
     import torch
 
     from stereocalib.synth.dataset import SyntheticDataset
+    from stereocalib.training.checkpoint import build_model
     from stereocalib.training.config import TrainConfig
-    from stereocalib.training.module import build_model
 
     config = TrainConfig(input_size=[64, 32])
     model = build_model(config, pretrained=False)

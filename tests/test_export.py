@@ -16,9 +16,9 @@ import torch
 from stereocalib.calibrator import META, SHIPPED_FORMAT, WEIGHTS, Calibrator, ship
 from stereocalib.cli import main
 from stereocalib.cli.export import TOLERANCE, check_onnx
+from stereocalib.data.transforms import resize
 from stereocalib.errors import StereocalibError
 from stereocalib.params import RIG_FIELDS
-from stereocalib.training.data import resize
 from test_calibrator import make_checkpoint, street_pair
 
 

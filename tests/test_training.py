@@ -14,12 +14,13 @@ import torch
 from stereocalib.cli import main
 from stereocalib.cli.train import train
 from stereocalib.data.sample import make_sample
+from stereocalib.data.transforms import PrepareSample, mirror_rig
 from stereocalib.errors import StereocalibError
 from stereocalib.params import OUTPUTS
 from stereocalib.rig import StereoRig
 from stereocalib.training.checkpoint import load_checkpoint
 from stereocalib.training.config import TrainConfig
-from stereocalib.training.data import PrepareSample, StereoDataModule, check_split_protocol, mirror_rig
+from stereocalib.training.data import StereoDataModule, check_split_protocol
 from stereocalib.training.module import lr_factor, recompute_batchnorm
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

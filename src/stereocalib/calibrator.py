@@ -4,11 +4,11 @@
     rig = cal.predict("left.png", "right.png")     # a StereoRig at the images' own resolution
     rig.fx, rig.extra["hfov_deg"], rig.extra["uncertainty"]["fx"]
 
-The network sees both images resized to its input size (:func:`stereocalib.training.data.resize`); its outputs
+The network sees both images resized to its input size (:func:`stereocalib.data.transforms.resize`); its outputs
 are decoded to real units at that size and mapped back with :meth:`StereoRig.resized`, so fx, fy, u0, v0 and
 the disparity are in the caller's pixels. With the mirror test-time augmentation (default) the estimate is
 the mean of the predictions for the pair and for its mirrored-and-swapped pair (mapped back with
-:func:`stereocalib.training.data.mirror_rig`); the uncertainty is defined in :mod:`stereocalib.uncertainty`.
+:func:`stereocalib.data.transforms.mirror_rig`); the uncertainty is defined in :mod:`stereocalib.uncertainty`.
 
 Shipped form (:func:`ship`): a folder with ``model.safetensors`` (the network's state; parameters fp16,
 buffers fp32) and ``model.json`` (format, training config, target statistics, validation statistics, source).
@@ -35,15 +35,14 @@ from tqdm import tqdm
 
 from stereocalib import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
+from stereocalib.data.transforms import mirror_rig, resize
 from stereocalib.errors import StereocalibError
 from stereocalib.imageio import check_pair, read_rgb
 from stereocalib.models.networks import CalibrationNet
 from stereocalib.params import OUTPUTS, RIG_FIELDS
 from stereocalib.rig import StereoRig
-from stereocalib.training.checkpoint import load_checkpoint
+from stereocalib.training.checkpoint import build_model, load_checkpoint
 from stereocalib.training.config import TrainConfig
-from stereocalib.training.data import mirror_rig, resize
-from stereocalib.training.module import build_model
 from stereocalib.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
 
 #: Where the shipped model lives inside the package.
@@ -100,7 +99,8 @@ def validation_loader(data: str | os.PathLike, input_size: tuple[int, int], batc
     from torch.utils.data import DataLoader
 
     from stereocalib.data.sample import collate
-    from stereocalib.training.data import PrepareSample, open_dataset
+    from stereocalib.data.transforms import PrepareSample
+    from stereocalib.training.data import open_dataset
 
     dataset = open_dataset(data, "val", PrepareSample(input_size, 1, False))
     if len(dataset) == 0:

@@ -19,9 +19,17 @@ from stereocalib.errors import StereocalibError
 from stereocalib.models.networks import CalibrationNet
 from stereocalib.models.targets import TargetCodec
 from stereocalib.training.config import TrainConfig
-from stereocalib.training.module import build_model
 
 PREFIX = "model."
+
+
+def build_model(config: TrainConfig, pretrained: bool | None = None) -> CalibrationNet:
+    """The network a config describes (``pretrained`` overrides the config, e.g. False when weights follow)."""
+    return CalibrationNet(
+        config.arch, config.backbone, pretrained=config.pretrained if pretrained is None else pretrained,
+        shared=config.shared, outputs=config.output_names, loss=config.loss, min_disparity=config.min_disparity,
+        head=config.head,
+    )
 
 
 @dataclass

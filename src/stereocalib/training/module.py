@@ -20,18 +20,10 @@ from stereocalib.geometry import deg, fx_to_hfov
 from stereocalib.losses import masked_mean
 from stereocalib.models.networks import CalibrationNet
 from stereocalib.params import OUTPUTS
+from stereocalib.training.checkpoint import build_model
 from stereocalib.training.config import TrainConfig
 
 MONITOR = "val/error"
-
-
-def build_model(config: TrainConfig, pretrained: bool | None = None) -> CalibrationNet:
-    """The network a config describes (``pretrained`` overrides the config, e.g. False when weights follow)."""
-    return CalibrationNet(
-        config.arch, config.backbone, pretrained=config.pretrained if pretrained is None else pretrained,
-        shared=config.shared, outputs=config.output_names, loss=config.loss, min_disparity=config.min_disparity,
-        head=config.head,
-    )
 
 
 def standardised_errors(model: CalibrationNet, z_pred: Tensor, batch: dict) -> tuple[Tensor, Tensor]:

@@ -1,0 +1,99 @@
+"""Sample transforms shared by training, evaluation and prediction: resizing, dense CPL points, mirroring.
+
+
+Mirror augmentation. Flipping both images left-right and swapping them is again a rectified pair: it is what the
+mirror image of the rig sees in the mirror image of the world (vehicle frame reflected by M = diag(1, -1, 1)).
+The new left camera is the mirror of the old *right* camera, so for an image of width W:
+
+- fx, fy, v0, baseline, pitch unchanged; u0 -> W - 1 - u0 (pixel centres at integer u);
+- R' = M R M, i.e. yaw -> -yaw, roll -> -roll;
+- position t' = M (t + R (0, -b, 0)) = M t + b R' (0, 1, 0): with yaw = roll = 0 that is ty -> b - ty
+  (not just -ty), tx and tz unchanged;
+- a left-image pixel (u, v) with disparity d lies at u - d in the old right image, hence at (W - 1 - u + d, v)
+  in the new left image, with the same disparity d; its 3D point (X, Y, Z) becomes (X, -Y, Z).
+The sample's reference pixel and the dense CPL points move that way; the label vector is recomputed from the new
+rig (so X, Y, Z follow exactly).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from stereocalib.data.sample import target_vector
+from stereocalib.params import OUTPUTS
+from stereocalib.rig import StereoRig
+
+
+def mirror_rig(rig: StereoRig, width: int) -> StereoRig:
+    """The rig of the mirrored-and-swapped pair of images of ``width`` px (see the module docstring)."""
+    mirrored = rig.replace(u0=width - 1 - rig.u0, yaw=-rig.yaw, roll=-rig.roll)
+    y_axis = mirrored.rotation()[:, 1]  # the new left camera's y_cam (left) axis in the vehicle frame
+    t = np.array([rig.tx, -rig.ty, rig.tz]) + rig.baseline * y_axis
+    return mirrored.replace(tx=float(t[0]), ty=float(t[1]), tz=float(t[2]))
+
+
+def mirror_pixels(u: torch.Tensor, d: torch.Tensor, width: int) -> torch.Tensor:
+    """New left-image column of left-image pixels at column u with disparity d after mirroring (px)."""
+    return width - 1 - u + d
+
+
+def sample_points(disparity: torch.Tensor | None, count: int) -> torch.Tensor:
+    """``count`` random valid pixels (u, v, d) of a disparity map (H, W) (NaN rows if too few or no map)."""
+    points = torch.full((count, 3), float("nan"))
+    if disparity is None or count == 0:
+        return points
+    valid = torch.nonzero(torch.isfinite(disparity) & (disparity > 0))
+    if len(valid) == 0:
+        return points
+    pick = valid[torch.randint(len(valid), (count,))]
+    v, u = pick[:, 0], pick[:, 1]
+    return torch.stack([u.float(), v.float(), disparity[v, u]], -1)
+
+
+def resize(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """(3, H, W) image -> (3, size[1], size[0]) (bilinear, antialiased)."""
+    if image.shape[-1] == size[0] and image.shape[-2] == size[1]:
+        return image
+    return F.interpolate(image[None], size=(size[1], size[0]), mode="bilinear", antialias=True,
+                         align_corners=False)[0]
+
+
+class PrepareSample:
+    """A dataset transform: the sample dict -> the training dict (left, right, target, ref, size, points, meta).
+
+    ``size`` is the label resolution (W, H) of the original images; the images are resized to ``input_size``.
+    ``points`` - 1 extra CPL pixels are drawn from the true disparity map; ``mirror``: with probability 1/2 the
+    pair is mirrored and swapped (training only). Random draws use torch's global generator (seeded by Lightning
+    per worker, so runs are reproducible).
+    """
+
+    def __init__(self, input_size: tuple[int, int], points: int = 1, mirror: bool = False) -> None:
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.points = int(points)
+        self.mirror = mirror
+
+    def __call__(self, sample: dict[str, Any]) -> dict[str, Any]:
+        left, right, rig = sample["left"], sample["right"], sample["rig"]
+        H, W = left.shape[-2:]
+        target, ref = sample["target"], sample["ref"]
+        extra = sample_points(sample.get("disparity"), self.points - 1)
+        if self.mirror and bool(torch.rand(()) < 0.5):
+            left, right = right.flip(-1), left.flip(-1)
+            d_ref = float(target[OUTPUTS.index("disparity")])
+            u_ref = float(mirror_pixels(ref[0], torch.tensor(d_ref), W))
+            rig = mirror_rig(rig, W)
+            ref = torch.tensor([u_ref, float(ref[1])])
+            target = target_vector(rig, u_ref, float(ref[1]), d_ref)
+            extra = torch.stack([mirror_pixels(extra[:, 0], extra[:, 2], W), extra[:, 1], extra[:, 2]], -1)
+        out = {
+            "left": resize(left, self.input_size), "right": resize(right, self.input_size),
+            "target": target, "ref": ref, "size": torch.tensor([float(W), float(H)]),
+            "meta": sample["meta"],
+        }
+        if self.points > 1:
+            out["points"] = extra
+        return out
