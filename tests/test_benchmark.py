@@ -16,20 +16,21 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
     args = ["benchmark", "--quick", "--pairs", "40", "--max-epochs", "1", "--batch-size", "8",
             "--protocols", "driving-episodes",
-            "--methods", "average,mn-cpl-a", "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
+            "--methods", "average,mn-cpl-a,geometric", "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
             "--configs", str(CONFIGS), "--workers", "1"]
     assert main(args) == 0
     results = load_results(tmp_path / "results")
-    assert set(results["driving-episodes"]) == {"average", "mn-cpl-a"}
+    assert set(results["driving-episodes"]) == {"average", "mn-cpl-a", "geometric"}
     for method, metrics in results["driving-episodes"].items():
         assert metrics["method"] == method and metrics["split"] == "test" and metrics["n"] > 0
         cell = json.loads((tmp_path / "results" / "driving-episodes" / method / "cell.json").read_text())
-        assert cell["size"] == "quick" and cell["commands"][0].startswith("stereocalib train")
+        first = "stereocalib evaluate --method geometric" if method == "geometric" else "stereocalib train"
+        assert cell["size"] == "quick" and cell["commands"][0].startswith(first)
     tables = (tmp_path / "results" / "tables.md").read_text()
     assert "Table 1: NMAE" in tables and "| average |" in tables and "| mn-cpl-a |" in tables
     capsys.readouterr()
     assert main(args) == 0  # a rerun skips every finished cell
-    assert capsys.readouterr().err.count("done, skipping") == 2
+    assert capsys.readouterr().err.count("done, skipping") == 3
 
 
 def test_tables_put_the_paper_beside_cvgl_results():

@@ -21,6 +21,10 @@ from stereocalib.atomic import atomic_write_text
 from stereocalib.benchmark.protocols import Protocol, RunSize
 from stereocalib.errors import StereocalibError
 
+#: Geometry rows (issue: refinement from the pair itself): method -> the network giving its prior (None: the
+#: true intrinsics and baseline are given instead).
+GEOMETRY_METHODS: dict[str, str | None] = {"geometric": None, "hybrid": "mn-cpl-a"}
+
 
 def swaps_backbone(config: Path) -> bool:
     """Whether the run size's backbone replaces the config's: not for methods defined by their network
@@ -122,19 +126,22 @@ class BenchmarkRunner:
         self.log(f"[{protocol.name} / {method}]")
         t0 = time.time()
         data = self.dataset(protocol)
-        run, train_cmd = self.train(protocol, method, data)
-        eval_cmd = _cli(
-            "evaluate",
-            "--checkpoint",
-            str(run / "best.ckpt"),
-            "--data",
-            str(data),
-            "--split",
-            "test",
-            "--out",
-            str(out),
-            *protocol.eval_args,
-        )
+        commands, config_method = [], method
+        if method in GEOMETRY_METHODS:
+            # Geometry rows: `geometric` needs no network; `hybrid` refines the prior network's estimate.
+            eval_cmd = _cli("evaluate", "--method", method, "--data", str(data), "--split", "test", "--out", str(out),
+                            *protocol.eval_args)  # fmt: skip
+            config_method = GEOMETRY_METHODS[method]
+            if config_method:
+                run, train_cmd = self.train(protocol, config_method, data)
+                commands.append(train_cmd)
+                eval_cmd += ["--checkpoint", str(run / "best.ckpt")]
+        else:
+            run, train_cmd = self.train(protocol, method, data)
+            commands.append(train_cmd)
+            eval_cmd = _cli("evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(data), "--split", "test",
+                            "--out", str(out), *protocol.eval_args)  # fmt: skip
+        commands.append(eval_cmd)
         self._run(eval_cmd, self.work / "logs" / f"evaluate-{protocol.name}-{method}.log")
         record = {
             "protocol": protocol.name,
@@ -146,8 +153,8 @@ class BenchmarkRunner:
             "backbone": self.size.backbone,
             "max_epochs": self.size.max_epochs,
             "seed": self.seed,
-            "config": (self.configs / f"{method}.yaml").read_text(encoding="utf-8"),
-            "commands": [" ".join(["stereocalib", *c[3:]]) for c in (train_cmd, eval_cmd)],
+            "config": (self.configs / f"{config_method}.yaml").read_text(encoding="utf-8") if config_method else None,
+            "commands": [" ".join(["stereocalib", *c[3:]]) for c in commands],
             "seconds": round(time.time() - t0, 1),
         }
         atomic_write_text(info, json.dumps(record, indent=2) + "\n")

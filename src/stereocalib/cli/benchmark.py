@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from stereocalib.benchmark.protocols import PAPER_METHODS, PROTOCOLS, SIZES
-from stereocalib.benchmark.runner import BenchmarkRunner
+from stereocalib.benchmark.runner import GEOMETRY_METHODS, BenchmarkRunner
 from stereocalib.benchmark.tables import write_tables
 from stereocalib.errors import StereocalibError
 
@@ -24,7 +24,8 @@ def register(sub) -> None:
         default="cvgl-frames,driving-episodes",
         help=f"comma-separated, from {', '.join(PROTOCOLS)} (default cvgl-frames,driving-episodes)",
     )
-    p.add_argument("--methods", default=",".join(PAPER_METHODS), help="comma-separated methods (default: all nine)")
+    p.add_argument("--methods", default=",".join(PAPER_METHODS),
+                   help="comma-separated methods (default: the paper's nine; also geometric and hybrid)")
     p.add_argument("--pairs", type=int, help="override the pairs per dataset of the run size")
     p.add_argument("--max-epochs", type=int, help="override the epochs of the run size")
     p.add_argument("--backbone", help="override the backbone of the run size")
@@ -62,7 +63,7 @@ def run(args) -> int:
     if unknown:
         raise StereocalibError(f"unknown protocol(s) {', '.join(unknown)}; choose from {', '.join(PROTOCOLS)}")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    missing = [m for m in methods if not (args.configs / f"{m}.yaml").is_file()]
+    missing = [m for m in methods if m not in GEOMETRY_METHODS and not (args.configs / f"{m}.yaml").is_file()]
     if missing:
         raise StereocalibError(f"no config for {', '.join(missing)} in {args.configs}/ (run from the checkout?)")
     base = Path("benchmarks/quick") if args.quick else Path("benchmarks")
