@@ -15,8 +15,8 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
     args = ["benchmark", "--quick", "--pairs", "40", "--max-epochs", "1", "--batch-size", "8",
-            "--protocols", "driving-episodes",
-            "--methods", "average,mn-cpl-a,geometric", "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
+            "--protocols", "driving-episodes", "--methods", "average,mn-cpl-a,geometric",
+            "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
             "--configs", str(CONFIGS), "--workers", "1"]
     assert main(args) == 0
     results = load_results(tmp_path / "results")

@@ -34,6 +34,17 @@ def _grid(n: int) -> tuple[plt.Figure, np.ndarray]:
     return fig, axes.flat
 
 
+def _panels(y_true: Mapping[str, np.ndarray], y_pred: Mapping[str, np.ndarray]):
+    """A grid with one panel per parameter known in both; rows (axis, name, truth, prediction, display unit)."""
+    names = [n for n in y_true if n in y_pred and np.isfinite(np.asarray(y_true[n], float)).any()]
+    fig, axes = _grid(len(names))
+    rows = []
+    for ax, name in zip(axes, names):
+        t, unit = _display(name, y_true[name])
+        rows.append((ax, name, t, _display(name, y_pred[name])[0], unit))
+    return fig, rows
+
+
 def save_figure(fig: plt.Figure, path: str | os.PathLike, dpi: int = 110) -> None:
     """Write a figure as PNG atomically and close it."""
     fig.tight_layout()
@@ -46,11 +57,8 @@ def scatter_pred_vs_true(
     y_true: Mapping[str, np.ndarray], y_pred: Mapping[str, np.ndarray], path: str | os.PathLike, title: str = ""
 ) -> None:
     """One panel per parameter: prediction against ground truth with the identity line."""
-    names = [n for n in y_true if n in y_pred and np.isfinite(np.asarray(y_true[n], float)).any()]
-    fig, axes = _grid(len(names))
-    for ax, name in zip(axes, names):
-        t, unit = _display(name, y_true[name])
-        p, _ = _display(name, y_pred[name])
+    fig, panels = _panels(y_true, y_pred)
+    for ax, name, t, p, unit in panels:
         ok = np.isfinite(t) & np.isfinite(p)
         ax.scatter(t[ok], p[ok], s=4, alpha=0.4, linewidths=0)
         lo, hi = np.nanmin(np.r_[t[ok], p[ok]]), np.nanmax(np.r_[t[ok], p[ok]])
@@ -66,12 +74,9 @@ def scatter_pred_vs_true(
 def error_histograms(
     y_true: Mapping[str, np.ndarray], y_pred: Mapping[str, np.ndarray], path: str | os.PathLike, title: str = ""
 ) -> None:
-    """One histogram per parameter of the signed error (prediction - truth), with its median and MAE."""
-    names = [n for n in y_true if n in y_pred and np.isfinite(np.asarray(y_true[n], float)).any()]
-    fig, axes = _grid(len(names))
-    for ax, name in zip(axes, names):
-        t, unit = _display(name, y_true[name])
-        p, _ = _display(name, y_pred[name])
+    """One histogram per parameter of the signed error (prediction - truth), with its MAE."""
+    fig, panels = _panels(y_true, y_pred)
+    for ax, name, t, p, unit in panels:
         err = (p - t)[np.isfinite(p - t)]
         ax.hist(err, bins=40, color="tab:blue", alpha=0.8)
         ax.axvline(0, color="k", lw=0.8)

@@ -1,45 +1,58 @@
-"""`stereocalib demo`: the main job on a built-in default.
+"""`stereocalib demo`: the main job on the built-in example — calibrate the bundled stereo pair with the
+shipped model, refine it with the pair's geometry, and compare with the pair's true calibration.
 
-For now a geometry walk-through on a real Cityscapes rig (project a ground point, back-project it, resize);
-the predict issue replaces it by calibrating the bundled example pair with the shipped model.
+The bundled pair (``stereocalib/data/example/``) is a 448x224 rectified pair rendered by the project's street
+engine from a seed no training set uses, so its exact calibration (``camera.json``) is known.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+from importlib import resources
 
+from stereocalib.params import ANGLES, RIG_FIELDS, UNITS
 from stereocalib.rig import StereoRig
 
-#: The camera file of a real Cityscapes frame (aachen), as published with the dataset.
-CITYSCAPES_EXAMPLE = {
-    "extrinsic": {"baseline": 0.209313, "pitch": 0.038, "roll": 0.0, "x": 1.7, "y": 0.1, "yaw": -0.0195, "z": 1.22},
-    "intrinsic": {"fx": 2262.52, "fy": 2265.3017905988554, "u0": 1096.98, "v0": 513.137},
-}
+
+def example_files() -> dict[str, str]:
+    """Paths of the bundled example: left.png, right.png and its true camera.json."""
+    root = resources.files("stereocalib.data").joinpath("example")
+    return {name: str(root.joinpath(f"{name}.{ext}")) for name, ext in
+            (("left", "png"), ("right", "png"), ("camera", "json"))}
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="run the main job on the built-in example")
+    p = sub.add_parser("demo", help="calibrate the bundled example pair with the shipped model")
+    p.add_argument("--model", help="a checkpoint or shipped-model folder instead of the shipped model")
+    p.add_argument("--no-refine", action="store_true", help="the network's estimate only")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    rig = StereoRig.from_cityscapes_json(CITYSCAPES_EXAMPLE)
+    from stereocalib.calibrator import Calibrator
+
+    files = example_files()
+    truth = StereoRig.from_cityscapes_json(files["camera"])
+    calibrator = Calibrator.load(args.model)
+    rig = calibrator.predict(files["left"], files["right"], refine=not args.no_refine)
     out = sys.stdout
-    print("Cityscapes rig (2048x1024):", file=out)
-    for k, v in rig.to_dict().items():
-        unit = "deg" if k in ("pitch", "yaw", "roll") else ("m" if k in ("baseline", "tx", "ty", "tz") else "px")
-        val = math.degrees(v) if unit == "deg" else v
-        print(f"  {k:>8} = {val:10.4f} {unit}", file=out)
-    print(f"  hfov = {math.degrees(rig.hfov(2048)):.2f} deg, vfov = {math.degrees(rig.vfov(1024)):.2f} deg", file=out)
-    X, Y, Z = 20.0, 0.0, 0.0
-    u, v, d = rig.vehicle_to_pixel(X, Y, Z)
-    print(f"Ground point 20 m ahead (X, Y, Z) = ({X}, {Y}, {Z}) m", file=out)
-    print(f"  projects to u = {u:.2f} px, v = {v:.2f} px, disparity = {d:.3f} px", file=out)
-    Xb, Yb, Zb = rig.pixel_to_vehicle(u, v, d)
-    print(f"  back-projects to ({Xb:.6f}, {Yb:.6f}, {Zb:.6f}) m", file=out)
-    small = rig.resized((2048, 1024), (256, 128))
-    us, vs, ds = small.vehicle_to_pixel(X, Y, Z)
-    print(f"At 256x128: fx = {small.fx:.3f} px, u0 = {small.u0:.3f} px; the point at u = {us:.3f}, "
-          f"v = {vs:.3f}, d = {ds:.4f} px", file=out)
+    w, h = rig.extra["image_size"]
+    print(f"stereocalib demo: the bundled {w}x{h} pair ({files['left']}), model "
+          f"{args.model or 'shipped'}{'' if args.no_refine else ', refined by the ground plane'}", file=out)
+    print(f"  {'parameter':<10}{'estimate':>11}{'1-sigma':>10}{'truth':>11}{'error':>10}  unit", file=out)
+    for name in RIG_FIELDS:
+        scale, unit = (math.degrees(1.0), "deg") if name in ANGLES else (1.0, UNITS[name])
+        value, true = getattr(rig, name) * scale, getattr(truth, name) * scale
+        sigma = rig.extra["uncertainty"].get(name, math.nan) * scale
+        print(f"  {name:<10}{value:>11.3f}{sigma:>10.3f}{true:>11.3f}{value - true:>+10.3f}  {unit}", file=out)
+    print(f"  {'hfov':<10}{rig.extra['hfov_deg']:>11.2f}{'':>10}{math.degrees(truth.hfov(w)):>11.2f}"
+          f"{rig.extra['hfov_deg'] - math.degrees(truth.hfov(w)):>+10.2f}  deg", file=out)
+    refine = rig.extra.get("refine")
+    if refine:
+        state = "used" if refine["used"] else "not used"
+        print(f"  ground-plane refinement {state}" + (f" ({refine['reason']})" if not refine["used"] else
+              f": inlier ratio {refine['inlier_ratio']:.2f}, residual {refine['residual_m'] * 100:.1f} cm"), file=out)
+    print("Calibrate your own pair: stereocalib predict LEFT.png RIGHT.png [--refine] [--format kitti --out FILE]",
+          file=out)
     return 0

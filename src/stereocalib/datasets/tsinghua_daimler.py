@@ -21,11 +21,9 @@ x 2.0, y 0.125, z 1.23 m, pitch 0.022 rad.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from stereocalib.datasets.cityscapes import Cityscapes
-from stereocalib.errors import StereocalibError
 from stereocalib.io import cityscapes
 from stereocalib.rig import StereoRig
 
@@ -47,12 +45,7 @@ class TsinghuaDaimler(Cityscapes):
         super().__init__(root, split=split, synth_right=synth_right)
 
     def _parse_calib(self, path: Path) -> StereoRig:
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise StereocalibError(f"{path}: no such calibration file") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise StereocalibError(f"{path}: not valid JSON ({e}); re-extract the camera files") from None
+        data = cityscapes.load_json(path, "; re-extract the camera files")
         extrinsic = data.get("extrinsic") if isinstance(data, dict) else None
         if isinstance(extrinsic, dict):
             data["extrinsic"] = {**{k: None for k in OPTIONAL}, **extrinsic}

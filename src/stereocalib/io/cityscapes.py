@@ -58,15 +58,19 @@ def to_dict(rig: StereoRig) -> dict:
     return out
 
 
-def read(path: str | os.PathLike) -> StereoRig:
+def load_json(path: str | os.PathLike, hint: str = "") -> dict:
+    """The parsed JSON of a calibration file; a missing or broken file is a one-line error (``hint``: what to do)."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StereocalibError(f"{path}: no such calibration file") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise StereocalibError(f"{path}: not valid JSON ({e})") from None
-    return from_dict(data, str(path))
+        raise StereocalibError(f"{path}: not valid JSON ({e}){hint}") from None
+
+
+def read(path: str | os.PathLike) -> StereoRig:
+    return from_dict(load_json(path), str(path))
 
 
 def dumps(rig: StereoRig) -> str:
