@@ -174,6 +174,9 @@ def test_end_to_end_training_beats_the_training_mean(dataset, tmp_path):
     assert main(["evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(dataset), "--split", "test",
                  "--out", str(out), "--quiet"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
+    for name in ("scatter.png", "errors.png", "hfov_accuracy.png", "labels.png", "metrics.md"):
+        assert (out / name).stat().st_size > 0, name
+    assert "| mn-baseline |" in (out / "metrics.md").read_text()
     for key in ("method", "dataset", "split", "n", "nmae", "nmae_paper", "mae", "median_ae", "hfov_acc", "auc"):
         assert key in metrics, key
     assert metrics["method"] == "mn-baseline" and metrics["split"] == "test"

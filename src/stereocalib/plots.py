@@ -130,3 +130,36 @@ def parameter_boxplots(
     if title:
         fig.suptitle(title, fontsize=10)
     save_figure(fig, path)
+
+
+def columns(predictions, prefix: str) -> dict[str, np.ndarray]:
+    """``{P: values}`` of a predictions table's ``<prefix>P`` columns (``true_`` or ``pred_``)."""
+    return {c[len(prefix):]: predictions[c].to_numpy(dtype=float) for c in predictions.columns if c.startswith(prefix)}
+
+
+def hfov_errors_deg(predictions) -> np.ndarray:
+    """|HFoV error| (deg) per row of a predictions table with true_fx, pred_fx and width (NaN where unknown)."""
+    width = predictions["width"].to_numpy(dtype=float)
+    true, pred = (np.degrees(2 * np.arctan(width / (2 * predictions[c].to_numpy(dtype=float))))
+                  for c in ("true_fx", "pred_fx"))
+    return np.abs(pred - true)
+
+
+def evaluation_figures(predictions, out_dir: str | os.PathLike, title: str = "") -> list[str]:
+    """The evaluate figures from a predictions table (``true_P``/``pred_P`` columns, ``width``): scatter.png,
+    errors.png, hfov_accuracy.png (when fx was estimated) and labels.png (the test labels' box plots)."""
+    from pathlib import Path
+
+    out = Path(out_dir)
+    y_true, y_pred = columns(predictions, "true_"), columns(predictions, "pred_")
+    y_pred = {k: v for k, v in y_pred.items() if np.isfinite(v).any()}  # parameters the method estimated
+    written = []
+    scatter_pred_vs_true(y_true, y_pred, out / "scatter.png", title)
+    error_histograms(y_true, y_pred, out / "errors.png", title)
+    written += ["scatter.png", "errors.png"]
+    if "fx" in y_pred and "width" in predictions:
+        hfov_accuracy_curve({title or "method": hfov_errors_deg(predictions)}, out / "hfov_accuracy.png", title=title)
+        written.append("hfov_accuracy.png")
+    parameter_boxplots({"test labels": y_true}, list(y_true), out / "labels.png", title=title)
+    written.append("labels.png")
+    return written

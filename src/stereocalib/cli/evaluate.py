@@ -14,7 +14,6 @@ network's input may be resized; predictions are always at the dataset's own imag
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -130,9 +129,8 @@ def evaluate_checkpoint(
 
 
 def run(args) -> int:
-    from stereocalib.atomic import atomic_write_text
     from stereocalib.cli.train import parse_towns
-    from stereocalib.evaluation.refined import run_refined
+    from stereocalib.evaluation.refined import run_refined, write_results
 
     if args.batch_size < 1:
         raise StereocalibError(f"--batch-size {args.batch_size}: must be >= 1")
@@ -158,8 +156,7 @@ def run(args) -> int:
                                                args.num_workers, progress=not args.quiet, kind=args.dataset,
                                                towns=parse_towns(args.towns), synth_right=args.synth_right,
                                                limit=args.limit)
-    atomic_write_text(out / "predictions.csv", predictions.to_csv(index=False))
-    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    write_results(out, metrics, predictions)
     hfov = metrics["hfov_acc"].get("2")
     hfov_text = f", HFoV within 2 deg {hfov:.1%}" if hfov is not None else ""
     print(f"{out / 'metrics.json'}: {metrics['method']} on {metrics['n']} {metrics['split']} pairs{hfov_text}")

@@ -265,12 +265,30 @@ def evaluate_hybrid(
     return metrics, predictions
 
 
+def metrics_markdown(metrics: dict[str, Any]) -> str:
+    """One method's metrics as Markdown: NMAE, MAE and median error per parameter, HFoV accuracy and AUC."""
+    from stereocalib.metrics import metrics_table_markdown
+
+    name = metrics.get("method", "method")
+    row = {name: metrics}
+    parts = [f"# {name} on {metrics.get('dataset')} ({metrics.get('split')}, n = {metrics.get('n')})\n"]
+    for key, title in (("nmae", "NMAE"), ("mae", "MAE (px, m; angles in degrees)"), ("median_ae", "Median error"),
+                       ("hfov_acc", "HFoV accuracy (fraction within t degrees)"), ("auc", "HFoV AUC")):
+        parts += [f"\n## {title}\n\n", metrics_table_markdown(row, None, key)]
+    return "".join(parts)
+
+
 def write_results(out_dir: str | os.PathLike, metrics: dict[str, Any], predictions: pd.DataFrame) -> Path:
-    """Write ``predictions.csv`` then ``metrics.json`` (each atomically; metrics last marks the cell done)."""
+    """Write ``predictions.csv``, the figures, ``metrics.md`` (a Markdown table) and last ``metrics.json`` (each
+    atomically; metrics.json last marks the cell done)."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise StereocalibError(f"{out}: exists and is not a folder; choose another --out")
+    from stereocalib.plots import evaluation_figures
+
     atomic_write_text(out / "predictions.csv", predictions.to_csv(index=False))
+    evaluation_figures(predictions, out, metrics.get("method", ""))
+    atomic_write_text(out / "metrics.md", metrics_markdown(metrics))
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     return out / "metrics.json"
 
