@@ -1,7 +1,9 @@
 """`refine`: improve a prior calibration (a network's prediction or a given one) with the pair's own geometry.
 
 Rectified pair: SGBM disparity -> RANSAC ground plane -> pitch, roll, tz, fused with the prior by their
-uncertainties (intrinsics, baseline, tx, ty and yaw are unobservable from the plane and kept). Unrectified
+uncertainties; the plane fixes the ratio of height to baseline, so an uncertain prior baseline and height are
+re-estimated jointly (:func:`fuse_scale`). Intrinsics, tx, ty and yaw are unobservable from the plane and
+kept. Unrectified
 pair: essential matrix -> the right camera's rotation and translation direction in the left camera's frame,
 reported in ``rig.extra["right_camera"]`` (pitch, yaw, roll in rad; tx, ty, tz in m, scaled by the prior
 baseline). Whenever the evidence is weak the prior is kept and a warning says why.
@@ -107,7 +109,36 @@ def _refine_ground(left, right, prior: StereoRig, prior_sigma: dict[str, float],
     added = prior_intrinsic_sigma(ground.pitch, ground.tz, prior, prior_sigma)
     ground_sigma = {k: math.hypot(s, added.get(k, 0.0)) for k, s in ground.sigma.items()}
     values, sigma = fuse(prior_pose, prior_sigma, ground.values(), ground_sigma)
+    scale = fuse_scale(ground.tz, ground.sigma["tz"], prior, prior_sigma)
+    if scale is not None:
+        values.update(tz=scale["tz"], baseline=scale["baseline"])
+        sigma.update(tz=scale["sigma_tz"], baseline=scale["sigma_baseline"])
+        diagnostics["scale"] = scale
     return values, sigma, disparity, diagnostics, []
+
+
+def fuse_scale(tz_fit: float, sigma_fit: float, prior: StereoRig, prior_sigma: dict[str, float]) -> dict | None:
+    """Joint estimate of baseline and height from an uncertain prior of both and the ground fit.
+
+    Stereo geometry fixes only their ratio: the plane fitted with the prior baseline b0 lies tz_fit below the
+    camera, so tz / baseline = tz_fit / b0 =: r (relative error sigma_fit / tz_fit). With the prior's own tz
+    and baseline (log-normal, relative sigmas), log b is measured twice — by the prior baseline and by
+    log tz_prior - log r — and fused by inverse variance; then tz combines the prior tz with r * b. This is how
+    a good height prior corrects a poor baseline and vice versa. None when the prior gives no finite sigma for
+    both (e.g. the ``geometric`` setting, where the baseline is given exactly).
+    """
+    s_tz, s_b = (float(prior_sigma.get(k, math.nan)) for k in ("tz", "baseline"))
+    if not (math.isfinite(s_tz) and math.isfinite(s_b) and s_tz > 0 and s_b > 0 and prior.tz > 0 and tz_fit > 0):
+        return None
+    rho, s_rho = math.log(tz_fit / prior.baseline), sigma_fit / tz_fit
+    w_b, x_b = (prior.baseline / s_b) ** 2, math.log(prior.baseline)
+    w_t, x_t = 1.0 / ((s_tz / prior.tz) ** 2 + s_rho**2), math.log(prior.tz) - rho
+    x, s_x = (w_b * x_b + w_t * x_t) / (w_b + w_t), (w_b + w_t) ** -0.5
+    w_prior, w_geo = (prior.tz / s_tz) ** 2, 1.0 / (s_x**2 + s_rho**2)
+    y = (w_prior * math.log(prior.tz) + w_geo * (x + rho)) / (w_prior + w_geo)
+    baseline, tz = math.exp(x), math.exp(y)
+    return {"baseline": baseline, "sigma_baseline": baseline * s_x, "tz": tz,
+            "sigma_tz": tz * (w_prior + w_geo) ** -0.5, "ratio": tz_fit / prior.baseline}
 
 
 def refine(
