@@ -120,24 +120,29 @@ def test_size_mismatch_and_tiny_images_are_errors(cal):
 
 
 def test_outputs_are_in_the_callers_pixels(tiny_checkpoint):
-    """fx = exp(q) W and u0 = q W - 0.5 (targets.py) at the image's own size, whatever the network input size."""
+    """fx = exp(q) w and u0 = q w - 0.5 (targets.py) for the centred crop of the network's aspect ratio (w x h),
+    shifted back to the whole image, whatever the network input size."""
     plain = Calibrator.load(tiny_checkpoint, tta=False)
-    left, right = street_pair(150, 100)  # not the network's 2:1 aspect ratio
+    left, right = street_pair(150, 100)  # not the network's 2:1 aspect ratio: cropped to 150x75, not squashed
+    x0, y0, w, h = plain.crop_box((150, 100))
+    assert (x0, y0, w, h) == (0, 12, 150, 75)
     rig = plain.predict(left, right)
-    net = [resize(torch.tensor(x).permute(2, 0, 1).float() / 255.0, INPUT_SIZE)[None] for x in (left, right)]
+    net = [resize(torch.tensor(x[y0:y0 + h]).permute(2, 0, 1).float() / 255.0, INPUT_SIZE)[None]
+           for x in (left, right)]
     with torch.no_grad():
         z = plain.model(*net)[0]
     codec = plain.model.codec
     q = {n: float(z[i] * codec.std[i] + codec.mean[i]) for i, n in enumerate(codec.names)}
-    assert rig.fx == pytest.approx(math.exp(q["fx"]) * 150, rel=1e-5)
-    assert rig.fy == pytest.approx(math.exp(q["fy"]) * 100, rel=1e-5)
-    assert rig.u0 == pytest.approx(q["u0"] * 150 - 0.5, rel=1e-5)
-    assert rig.v0 == pytest.approx(q["v0"] * 100 - 0.5, rel=1e-5)
-    assert rig.extra["disparity"] == pytest.approx(math.exp(q["disparity"]) * 150, rel=1e-5)
+    assert rig.fx == pytest.approx(math.exp(q["fx"]) * w, rel=1e-5)
+    assert rig.fy == pytest.approx(math.exp(q["fy"]) * h, rel=1e-5)
+    assert rig.u0 == pytest.approx(q["u0"] * w - 0.5 + x0, rel=1e-5)
+    assert rig.v0 == pytest.approx(q["v0"] * h - 0.5 + y0, rel=1e-5)
+    assert rig.extra["disparity"] == pytest.approx(math.exp(q["disparity"]) * w, rel=1e-5)
     assert rig.baseline == pytest.approx(q["baseline"], rel=1e-5)
     assert rig.extra["image_size"] == [150, 100]
     assert rig.extra["hfov_deg"] == pytest.approx(math.degrees(2 * math.atan(150 / (2 * rig.fx))))
     assert all(v == 0.0 for v in rig.extra["uncertainty_parts"]["mirror"].values())
+    assert plain.crop_box((1241, 376)) == (244, 0, 752, 376)  # KITTI: a centred 2:1 window
 
 
 def test_mirror_averaging_is_mirror_equivariant(cal):

@@ -49,12 +49,14 @@ def test_onnx_matches_pytorch_and_its_documented_decoding(tiny, tmp_path):
     assert meta == json.loads(json.dumps(info)) and meta["input_size"] == [64, 32]
     # Decode ONNX's raw output by the metadata alone and compare with the Calibrator at the image's own size.
     left, right = street_pair(200, 90, seed=4)
-    net = [resize(torch.tensor(x).permute(2, 0, 1).float() / 255.0, (64, 32))[None].numpy() for x in (left, right)]
+    x0, y0, w, h = cal.crop_box((200, 90))  # the centred 2:1 window the network sees: 180x90 at x0 = 10
+    net = [resize(torch.tensor(x[y0:y0 + h, x0:x0 + w]).permute(2, 0, 1).float() / 255.0, (64, 32))[None].numpy()
+           for x in (left, right)]
     z = ort.InferenceSession(str(path)).run(["z"], {"left": net[0], "right": net[1]})[0][0]
     q = {n: z[i] * meta["std"][i] + meta["mean"][i] for i, n in enumerate(meta["outputs"])}
     rig = cal.predict(left, right)
-    assert rig.fx == pytest.approx(math.exp(q["fx"]) * 200, rel=1e-4)
-    assert rig.v0 == pytest.approx(q["v0"] * 90 - 0.5, rel=1e-4)
+    assert rig.fx == pytest.approx(math.exp(q["fx"]) * w, rel=1e-4)
+    assert rig.v0 == pytest.approx(q["v0"] * h - 0.5 + y0, rel=1e-4)
     assert rig.pitch == pytest.approx(q["pitch"], rel=1e-3, abs=1e-6)
 
 

@@ -61,8 +61,10 @@ DECODING = (
     "baseline, tx, ty, tz, X, Y, Z = q in metres; pitch, yaw, roll = q in radians (vehicle frame x forward, "
     "y left, z up; positive pitch tilts the optical axis down). See stereocalib.models.targets."
 )
-INPUTS = ("left, right: float32 (B, 3, H, W) RGB in [0, 1], the rectified pair resized to the model's input "
-          "size (bilinear, antialiased: torch.nn.functional.interpolate(antialias=True, align_corners=False))")
+INPUTS = ("left, right: float32 (B, 3, H, W) RGB in [0, 1], the rectified pair cropped to the centred window of "
+          "the model's aspect ratio (x0, y0, W, H), then resized to the model's input size (bilinear, antialiased: "
+          "torch.nn.functional.interpolate(antialias=True, align_corners=False)); decode at that window's W x H, "
+          "then add x0 to u0 and y0 to v0 for the whole image")
 
 
 @dataclass
@@ -269,9 +271,28 @@ class Calibrator:
         what = f"{left} and {right}" if isinstance(left, str | os.PathLike) else "left and right images"
         check_pair(a, b, what)
         size = (a.shape[1], a.shape[0])
-        values, mirror = self._estimate(self.network_input(a)[None], self.network_input(b)[None], [size])
-        rig = self._rig(values[0], mirror[0], size)
+        x0, y0, w, h = self.crop_box(size)
+        crop_a, crop_b = a[y0:y0 + h, x0:x0 + w], b[y0:y0 + h, x0:x0 + w]
+        values, mirror = self._estimate(self.network_input(crop_a)[None], self.network_input(crop_b)[None], [(w, h)])
+        rig = self._rig(values[0], mirror[0], (w, h))
+        extra = {**rig.extra, "image_size": list(size), "crop": [x0, y0, w, h]}
+        rig = StereoRig(**rig.cropped(-x0, -y0).to_dict(), extra=extra)
+        extra["hfov_deg"] = math.degrees(rig.hfov(size[0]))
         return refined(a, b, rig) if refine else rig
+
+    def crop_box(self, size: tuple[int, int]) -> tuple[int, int, int, int]:
+        """The centred window (x0, y0, w, h) of an image of ``size`` (W, H) with the network's aspect ratio.
+
+        The network was trained on images of one aspect ratio (e.g. 2:1); a wider or taller image (KITTI's
+        1241x376) is cropped to that ratio before resizing rather than squashed, so its content keeps its shape.
+        The estimate is then shifted back to the whole image (u0 += x0, v0 += y0; fx, fy and disparity are
+        unchanged by cropping).
+        """
+        W, H = size
+        aspect = self.input_size[0] / self.input_size[1]
+        w, h = (round(H * aspect), H) if W / H > aspect else (W, round(W / aspect))
+        w, h = min(w, W), min(h, H)
+        return (W - w) // 2, (H - h) // 2, w, h
 
     def fuse(self, rigs: list[StereoRig]) -> StereoRig:
         """One calibration from per-frame estimates of one rig (same image size), weighted by their uncertainty."""
