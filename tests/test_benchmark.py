@@ -38,6 +38,7 @@ def test_tables_put_the_paper_beside_cvgl_results():
                "auc": {"1": 0.1, "5": 0.4, "10": 0.6}, "mae": {"fx": 1.0}, "median_ae": {"fx": 0.8}, "n": 10}
     text = protocol_tables(Path("/nonexistent"), "cvgl-frames", {"mn-cpl-a": metrics})
     assert "paper: mn-cpl-a" in text and "0.005" in text  # the paper's Table 1 MN-CPL-A fx
+    assert "| mn-cpl-a | 0.1 | 0.5 | - |" in text  # headline: fx NMAE, HFoV within 5 deg, pitch not estimated
 
 
 def test_unknown_protocol_is_one_line_error(capsys):

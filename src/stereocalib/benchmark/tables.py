@@ -36,10 +36,28 @@ def _cell_line(results: Path, protocol: str, methods: dict) -> str:
     )
 
 
+#: The headline columns: (metrics key, parameter, header, scale).
+HEADLINE = (("nmae", "fx", "fx NMAE", 1.0), ("hfov_acc", "5", "HFoV within 5 deg", 1.0),
+            ("median_ae", "pitch", "pitch median [deg]", 1.0), ("median_ae", "tz", "height median [cm]", 100.0),
+            ("median_ae", "baseline", "baseline median [cm]", 100.0), ("median_ae", "roll", "roll median [deg]", 1.0))
+
+
+def headline_table(methods: dict[str, dict]) -> str:
+    """A compact Markdown table of the headline numbers per method ("-": not estimated by that method)."""
+    lines = ["| method | " + " | ".join(h for _, _, h, _ in HEADLINE) + " |", "|---|" + "---|" * len(HEADLINE)]
+    for name, m in methods.items():
+        cells = []
+        for key, param, _, scale in HEADLINE:
+            v = m.get(key, {}).get(param)
+            cells.append("-" if v is None else f"{v * scale:.3g}" if scale == 1.0 else f"{v * scale:.1f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def protocol_tables(results: Path, protocol: str, methods: dict[str, dict]) -> str:
     """Markdown for one protocol: NMAE (ours), NMAE in the paper's variant, HFoV accuracy, AUC and MAE."""
     params = [p for p in PAPER_PARAMS + ("yaw", "roll") if any(m["nmae"].get(p) is not None for m in methods.values())]
-    parts = [f"## {protocol}\n", _cell_line(results, protocol, methods)]
+    parts = [f"## {protocol}\n", _cell_line(results, protocol, methods), "\n", headline_table(methods)]
     parts += [
         "\n**Table 1: NMAE per parameter** (MAE / mean |y|; lower is better)\n\n",
         metrics_table_markdown(methods, params, "nmae"),
