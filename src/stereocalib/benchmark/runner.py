@@ -23,7 +23,7 @@ from stereocalib.errors import StereocalibError
 
 #: Geometry rows (issue: refinement from the pair itself): method -> the network giving its prior (None: the
 #: true intrinsics and baseline are given instead).
-GEOMETRY_METHODS: dict[str, str | None] = {"geometric": None, "hybrid": "mn-cpl-a"}
+GEOMETRY_METHODS: dict[str, str | None] = {"geometric": None, "hybrid": "sn-cpl-a"}
 
 
 def swaps_backbone(config: Path) -> bool:
