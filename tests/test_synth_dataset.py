@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,28 +19,14 @@ from stereocalib.data.sample import target_vector
 from stereocalib.errors import StereocalibError
 from stereocalib.params import RIG_FIELDS
 from stereocalib.rig import StereoRig
+from stereocalib.synth.render import RenderedSample
 from stereocalib.synth.splits import BLOCK, SPLITS, assign_splits
 
 SIZE = (12, 8)  # (W, H)
 FRAMES = 3  # frames per episode of the fake source
 
 
-@dataclass
-class FakeSample:
-    left: np.ndarray
-    right: np.ndarray
-    disparity: np.ndarray
-    rig: StereoRig
-    u_ref: float
-    v_ref: float
-    d_ref: float
-    episode: int
-    frame: int
-    town: int
-    extra: dict = field(default_factory=dict)
-
-
-def fake_one(seed: int, index: int, size: tuple[int, int]) -> FakeSample:
+def fake_one(seed: int, index: int, size: tuple[int, int]) -> RenderedSample:
     """A deterministic stand-in for the renderer: random images and labels from (seed, index)."""
     W, H = size
     rng = np.random.default_rng([seed, index])
@@ -51,7 +36,7 @@ def fake_one(seed: int, index: int, size: tuple[int, int]) -> FakeSample:
     disparity[v, u] = 7.3
     rig = StereoRig(*(rng.normal(size=len(RIG_FIELDS)) * 1.7 + 3.0))
     episode = index // FRAMES
-    return FakeSample(
+    return RenderedSample(
         rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
         rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
         disparity,
@@ -62,6 +47,7 @@ def fake_one(seed: int, index: int, size: tuple[int, int]) -> FakeSample:
         episode,
         index % FRAMES,
         episode % 2,
+        episode,
     )
 
 
