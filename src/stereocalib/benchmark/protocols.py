@@ -91,7 +91,7 @@ SIZES: dict[str, RunSize] = {
     # MN trains at about 150 pairs/s at 128x64 on 2 cores, and two cells run side by side with
     # one thread each at about 45 pairs/s: 12 epochs of 4,800 pairs take about 25 minutes a cell.
     "full": RunSize(
-        "full", pairs=6000, size={"driving": "224x112", "cvgl": "112x112"}, input_size={"driving": "128x64"},
+        "full", pairs=6000, size={"driving": "224x112", "cvgl": "112x112"}, input_size={"driving": "128x64", "cvgl": "112x112"},
         max_epochs=12,
     ),
 }
