@@ -83,15 +83,21 @@ class RunSize:
 SIZES: dict[str, RunSize] = {
     # `--quick`: every method on every chosen protocol in about 15 minutes on 2 cores.
     "quick": RunSize(
-        "quick", pairs=400, size={"driving": "96x48", "cvgl": "64x64"},
-        input_size={"driving": "96x48", "cvgl": "64x64"}, max_epochs=2,
+        "quick",
+        pairs=400,
+        size={"driving": "96x48", "cvgl": "64x64"},
+        input_size={"driving": "96x48", "cvgl": "64x64"},
+        max_epochs=2,
     ),
     # The committed run: sized to finish within a few hours on 2 cores in the background.
     # Rendered at the presets' sizes, seen by the network at 128x64 (driving) and 112x112 (cvgl): the `small`
     # MN trains at about 150 pairs/s at 128x64 on 2 cores, and two cells run side by side with
     # one thread each at about 45 pairs/s: 12 epochs of 4,800 pairs take about 25 minutes a cell.
     "full": RunSize(
-        "full", pairs=6000, size={"driving": "224x112", "cvgl": "112x112"}, input_size={"driving": "128x64", "cvgl": "112x112"},
+        "full",
+        pairs=6000,
+        size={"driving": "224x112", "cvgl": "112x112"},
+        input_size={"driving": "128x64", "cvgl": "112x112"},
         max_epochs=12,
     ),
 }
