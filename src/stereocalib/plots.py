@@ -145,14 +145,17 @@ def hfov_errors_deg(predictions) -> np.ndarray:
     return np.abs(pred - true)
 
 
-def evaluation_figures(predictions, out_dir: str | os.PathLike, title: str = "") -> list[str]:
+def evaluation_figures(
+    predictions, out_dir: str | os.PathLike, title: str = "", given: Sequence[str] = ()
+) -> list[str]:
     """The evaluate figures from a predictions table (``true_P``/``pred_P`` columns, ``width``): scatter.png,
-    errors.png, hfov_accuracy.png (when fx was estimated) and labels.png (the test labels' box plots)."""
+    errors.png, hfov_accuracy.png (when fx was estimated) and labels.png (the test labels' box plots).
+    ``given``: parameters the method was given rather than estimated (left out of the figures)."""
     from pathlib import Path
 
     out = Path(out_dir)
     y_true, y_pred = columns(predictions, "true_"), columns(predictions, "pred_")
-    y_pred = {k: v for k, v in y_pred.items() if np.isfinite(v).any()}  # parameters the method estimated
+    y_pred = {k: v for k, v in y_pred.items() if np.isfinite(v).any() and k not in given}  # estimated ones
     written = []
     scatter_pred_vs_true(y_true, y_pred, out / "scatter.png", title)
     error_histograms(y_true, y_pred, out / "errors.png", title)

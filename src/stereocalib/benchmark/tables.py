@@ -105,9 +105,10 @@ def protocol_figures(results: Path, protocol: str, methods: dict[str, dict]) -> 
         if not (cell / "predictions.csv").exists():
             continue
         predictions = pd.read_csv(cell / "predictions.csv", dtype={"id": str})
+        given = methods[method].get("given", ())
         if not (cell / "scatter.png").exists():
-            evaluation_figures(predictions, cell, method)
-        if "pred_fx" in predictions and predictions["pred_fx"].notna().any():
+            evaluation_figures(predictions, cell, method, given)
+        if "fx" not in given and "pred_fx" in predictions and predictions["pred_fx"].notna().any():
             errors[method] = hfov_errors_deg(predictions)
     if not errors:
         return ""

@@ -287,7 +287,7 @@ def write_results(out_dir: str | os.PathLike, metrics: dict[str, Any], predictio
     from stereocalib.plots import evaluation_figures
 
     atomic_write_text(out / "predictions.csv", predictions.to_csv(index=False))
-    evaluation_figures(predictions, out, metrics.get("method", ""))
+    evaluation_figures(predictions, out, metrics.get("method", ""), given=metrics.get("given", ()))
     atomic_write_text(out / "metrics.md", metrics_markdown(metrics))
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     return out / "metrics.json"
