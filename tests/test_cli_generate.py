@@ -58,6 +58,19 @@ def test_generate_resume_and_refuse(tmp_path, capsys, fake):
     assert out in err and "seed 5 (asked 6)" in err and err.count("\n") == 1
 
 
+def test_generate_from_reuses_images_under_another_split(tmp_path, capsys, fake):
+    src, out = str(tmp_path / "episodes"), str(tmp_path / "frames")
+    assert generate("--pairs", "20", "--size", "12x8", "--split", "episodes", "--out", src) == 0
+    capsys.readouterr()
+    assert generate("--from", src, "--split", "frames", "--out", out) == 0
+    assert "20 pairs (0 rendered" in capsys.readouterr().out
+    assert ds.read_meta(out)["split"]["protocol"] == "frames" and len(ds.SyntheticDataset(out)) == 20
+    assert generate("--split", "frames", "--out", str(tmp_path / "x")) == 2
+    assert "--pairs is required" in capsys.readouterr().err
+    assert generate("--from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "y")) == 2
+    assert "no such dataset folder" in capsys.readouterr().err
+
+
 def test_progress_bar_on_stderr(tmp_path, capsys, fake):
     assert main(["generate", "--pairs", "3", "--size", "12x8", "--out", str(tmp_path / "d")]) == 0
     assert "3/3" in capsys.readouterr().err

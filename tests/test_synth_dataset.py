@@ -271,6 +271,36 @@ def test_episodes_split_holds_out_reused_configurations(tmp_path):
     assert (labels.groupby(labels["episode"] % 50)["split"].nunique() == 1).all()
 
 
+def test_resplit_equals_generating_under_the_other_protocol(tmp_path):
+    episodes, frames = tmp_path / "episodes", tmp_path / "frames"
+    write(episodes, pairs=45, split="episodes")
+    write(frames, pairs=45, split="frames")
+    resplit = tmp_path / "resplit"
+    summary = ds.resplit_dataset(episodes, resplit, "frames", progress=False)
+    assert (summary.pairs, summary.rendered) == (45, 0)
+    assert_same_folders(resplit, frames)
+    assert os.path.samefile(resplit / "left" / "000007.png", episodes / "left" / "000007.png")  # linked, not copied
+    # Interrupted: a pair's camera file lost -> a rerun restores it and leaves the rest alone.
+    (resplit / "camera" / "000011.json").unlink()
+    assert ds.resplit_dataset(episodes, resplit, "frames", progress=False).skipped == 44
+    assert_same_folders(resplit, frames)
+
+
+def test_resplit_refuses_unfinished_or_mismatched_folders(tmp_path):
+    source = tmp_path / "src"
+    write(source, pairs=10, split="episodes")
+    with pytest.raises(StereocalibError, match="another dataset"):
+        ds.resplit_dataset(source, source, "frames", progress=False)  # the source's own meta disagrees on split
+    other = tmp_path / "other"
+    write(other, pairs=10, split="frames", seed=6)
+    with pytest.raises(StereocalibError, match="holds another dataset"):
+        ds.resplit_dataset(source, other, "frames", progress=False)
+    meta = json.loads((source / "meta.json").read_text())
+    (source / "meta.json").write_text(json.dumps({**meta, "complete": False}))
+    with pytest.raises(StereocalibError, match="unfinished"):
+        ds.resplit_dataset(source, tmp_path / "new", "frames", progress=False)
+
+
 # --- reader ---------------------------------------------------------------------------------------------------
 def test_reader_yields_samples_with_the_source_labels(reference):
     data = ds.SyntheticDataset(reference)

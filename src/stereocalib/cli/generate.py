@@ -2,7 +2,8 @@
 
 Example: ``stereocalib generate --preset driving --pairs 6000 --size 224x112 --seed 0 --workers 2 --out data/d``.
 Rerunning the same command continues an interrupted run; a folder holding another preset, seed, size, antialias
-or split protocol is refused.
+or split protocol is refused. ``--from SOURCE --split P --out DIR`` reuses a finished dataset's rendered images
+(hard links) under another split protocol instead of rendering them again.
 """
 
 from __future__ import annotations
@@ -17,13 +18,19 @@ def register(sub) -> None:
         "generate", help="render a synthetic stereo dataset (resumable)", description=__doc__.split("\n\n")[0]
     )
     p.add_argument("--preset", default="driving", help="rig and scene preset (driving, cvgl); default driving")
-    p.add_argument("--pairs", required=True, help="number of stereo pairs")
+    p.add_argument("--pairs", default=None, help="number of stereo pairs (required unless --from)")
     p.add_argument("--size", default=None, help="image size WxH in px, e.g. 224x112 (default: the preset's)")
     p.add_argument("--seed", default="0", help="random seed (default 0)")
     p.add_argument("--workers", default="1", help="rendering processes (default 1)")
     p.add_argument("--split", default="frames", help="split protocol: frames (paper) or episodes (default frames)")
     p.add_argument("--antialias", default="2", help="supersampling factor per axis (default 2)")
     p.add_argument("--out", required=True, help="dataset folder to create or resume")
+    p.add_argument(
+        "--from",
+        dest="source",
+        default=None,
+        help="a finished dataset folder whose images to reuse under --split (preset, seed, size, pairs come from it)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -49,6 +56,13 @@ def _integer(text: str, option: str, minimum: int) -> int:
 def run(args) -> int:
     from stereocalib.synth.splits import check_protocol
 
+    if args.source is not None:
+        from stereocalib.synth.dataset import resplit_dataset
+
+        print(resplit_dataset(args.source, args.out, check_protocol(args.split), progress=not args.quiet).line())
+        return 0
+    if args.pairs is None:
+        raise StereocalibError("--pairs is required (or --from a finished dataset to reuse its images)")
     options = {
         "pairs": _integer(args.pairs, "--pairs", 1),
         "seed": _integer(args.seed, "--seed", 0),

@@ -406,6 +406,70 @@ def write_dataset(
     return WriteSummary(root, pairs, len(todo), len(done), seconds, counts)
 
 
+def _link_or_copy(source: Path, target: Path) -> None:
+    """``target`` as a hard link to ``source`` (a byte copy where links are impossible), replacing atomically."""
+    if target.exists() and os.path.samefile(source, target):
+        return  # rename() onto another link of the same file would do nothing and leave the temporary behind
+    tmp = target.with_name(f".{target.name}.link.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(source, tmp)
+    except OSError:
+        tmp.write_bytes(source.read_bytes())
+    os.replace(tmp, target)
+
+
+def resplit_dataset(
+    source: str | os.PathLike, root: str | os.PathLike, split: str, progress: bool = True
+) -> WriteSummary:
+    """A copy of the finished dataset ``source`` whose pairs are split under protocol ``split``, in ``root``.
+
+    The rendered images do not depend on the split, so ``root`` gets exactly the files :func:`write_dataset` would
+    render for (preset, seed, size, antialias) with ``split``: the PNGs are hard-linked from ``source`` and only the
+    camera JSONs (which carry each pair's split) and labels.csv are rewritten. Resumable like :func:`write_dataset`.
+    """
+    source, root = Path(source), Path(root)
+    old = read_meta(source)
+    if not old.get("complete"):
+        raise StereocalibError(f"{source}: unfinished dataset; finish it with `stereocalib generate` first")
+    check_protocol(split)
+    meta = {**{k: v for k, v in old.items() if k != "timings"}, "complete": False}
+    meta["split"] = {"protocol": split, "block": BLOCK, "shares": dict(zip(SPLITS, SHARES))}
+    _check_folder(root, meta)
+    if root.resolve() == source.resolve():
+        raise StereocalibError(f"{root}: is the source dataset itself; choose another --out folder")
+    for kind in KINDS:
+        (root / kind).mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(root)
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    start = time.perf_counter()
+    labels = read_labels(source)
+    indices = [int(i) for i in labels["id"]]
+    config_of = get_preset(old["preset"]).config_of
+    splits = assign_splits(split, int(old["seed"]), indices, [config_of(int(e)) for e in labels["episode"]])
+    rows, done = {}, 0
+    for index, new_split in tqdm(list(zip(indices, splits)), unit="pair", desc="resplit", disable=not progress):
+        target = pair_paths(root, pair_id(index))
+        if _finished(root, index):
+            rows[index] = _row_from_camera(target["camera"])
+            done += 1
+            continue
+        origin = pair_paths(source, pair_id(index))
+        for kind in ("left", "right", "disparity"):
+            _link_or_copy(origin[kind], target[kind])
+        data = json.loads(origin["camera"].read_text(encoding="utf-8"))
+        data["sample"]["split"] = new_split
+        rig = cityscapes.from_dict(data, str(origin["camera"]))
+        atomic_write_text(target["camera"], cityscapes.dumps(rig))
+        rows[index] = _row_from_camera(target["camera"])
+    write_labels(root, rows)
+    seconds = time.perf_counter() - start
+    meta.update(complete=True, timings={"seconds": round(seconds, 3), "rendered": 0, "resplit_from": str(source)})
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    counts = {s: sum(r["split"] == s for r in rows.values()) for s in SPLITS}
+    return WriteSummary(root, len(rows), 0, done, seconds, counts)
+
+
 # --- reader ---------------------------------------------------------------------------------------------------
 def read_labels(root: str | os.PathLike) -> pd.DataFrame:
     """labels.csv of a dataset folder as a DataFrame (columns LABEL_COLUMNS; id kept as the zero-padded string)."""
