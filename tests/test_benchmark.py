@@ -3,21 +3,41 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
 
-from stereocalib.benchmark.tables import load_results, protocol_tables
+from stereocalib.benchmark.tables import load_results, protocol_tables, split_gap_table
 from stereocalib.cli import main
+from stereocalib.synth.dataset import read_labels, read_meta
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
-    args = ["benchmark", "--quick", "--pairs", "40", "--max-epochs", "1", "--batch-size", "8",
-            "--protocols", "driving-episodes", "--methods", "average,mn-cpl-a,geometric",
-            "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
-            "--configs", str(CONFIGS), "--workers", "1"]
+    args = [
+        "benchmark",
+        "--quick",
+        "--pairs",
+        "40",
+        "--max-epochs",
+        "1",
+        "--batch-size",
+        "8",
+        "--protocols",
+        "driving-episodes",
+        "--methods",
+        "average,mn-cpl-a,geometric",
+        "--results",
+        str(tmp_path / "results"),
+        "--work",
+        str(tmp_path / "work"),
+        "--configs",
+        str(CONFIGS),
+        "--workers",
+        "1",
+    ]
     assert main(args) == 0
     results = load_results(tmp_path / "results")
     assert set(results["driving-episodes"]) == {"average", "mn-cpl-a", "geometric"}
@@ -33,9 +53,41 @@ def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
     assert capsys.readouterr().err.count("done, skipping") == 3
 
 
+def test_frames_protocol_reuses_the_episodes_renders_and_tables_compare_them(tmp_path):
+    work = tmp_path / "work"
+    args = ["benchmark", "--quick", "--pairs", "40", "--batch-size", "8",
+            "--protocols", "driving-episodes,driving-frames", "--methods", "average",
+            "--results", str(tmp_path / "results"), "--work", str(work),
+            "--configs", str(CONFIGS), "--workers", "1"]  # fmt: skip
+    assert main(args) == 0
+    frames, episodes = work / "data" / "driving-frames-quick", work / "data" / "driving-episodes-quick"
+    meta = read_meta(frames)
+    assert meta["split"]["protocol"] == "frames" and meta["timings"]["resplit_from"] == str(episodes)
+    assert os.path.samefile(frames / "left" / "000003.png", episodes / "left" / "000003.png")
+    labels = {p: read_labels(d).set_index("id")["split"] for p, d in (("f", frames), ("e", episodes))}
+    assert (labels["f"] != labels["e"]).any()  # really split again
+    tables = (tmp_path / "results" / "tables.md").read_text()
+    assert "`driving-frames` vs `driving-episodes`" in tables and "| average |" in tables.split("vs `driving")[-1]
+
+
+def test_split_gap_table_divides_episodes_by_frames_error():
+    def m(fx, pitch):
+        return {"nmae": {"fx": fx, "pitch": None}, "median_ae": {"pitch": pitch, "tz": 0.1, "baseline": 0.02}}
+
+    text = split_gap_table({"sn-cpl-a": m(0.1, 1.0), "only-frames": m(1, 1)}, {"sn-cpl-a": m(0.25, 2.0)})
+    assert "| sn-cpl-a | 0.1 | 0.25 | 2.50 | 1 | 2 | 10 | 10 | 2 | 2 |" in text and "only-frames" not in text
+
+
 def test_tables_put_the_paper_beside_cvgl_results():
-    metrics = {"nmae": {"fx": 0.1}, "nmae_paper": {"fx": 0.1}, "hfov_acc": {str(t): 0.5 for t in range(6)},
-               "auc": {"1": 0.1, "5": 0.4, "10": 0.6}, "mae": {"fx": 1.0}, "median_ae": {"fx": 0.8}, "n": 10}
+    metrics = {
+        "nmae": {"fx": 0.1},
+        "nmae_paper": {"fx": 0.1},
+        "hfov_acc": {str(t): 0.5 for t in range(6)},
+        "auc": {"1": 0.1, "5": 0.4, "10": 0.6},
+        "mae": {"fx": 1.0},
+        "median_ae": {"fx": 0.8},
+        "n": 10,
+    }
     text = protocol_tables(Path("/nonexistent"), "cvgl-frames", {"mn-cpl-a": metrics})
     assert "paper: mn-cpl-a" in text and "0.005" in text  # the paper's Table 1 MN-CPL-A fx
     assert "| mn-cpl-a | 0.1 | 0.5 | - |" in text  # headline: fx NMAE, HFoV within 5 deg, pitch not estimated

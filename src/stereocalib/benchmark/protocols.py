@@ -48,6 +48,13 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol("driving-episodes", "driving", "episodes", "driving preset, test rigs never seen in training"),
         Protocol(
+            "driving-frames",
+            "driving",
+            "frames",
+            "driving preset, the paper's random-frame split (every rig seen in training): the control that shows "
+            "how much the frames protocol flatters a method",
+        ),
+        Protocol(
             "cross-town",
             "driving",
             "episodes",
@@ -76,8 +83,13 @@ class RunSize:
     size: dict[str, str] = field(default_factory=dict)  # preset -> "WxH" (empty: the preset's default)
     backbone: str = "small"
     input_size: dict[str, str] = field(default_factory=dict)  # preset -> network input WxH (empty: the config's)
+    method_input_size: dict[str, dict[str, str]] = field(default_factory=dict)  # method -> preset -> WxH override
     max_epochs: int = 20
     batch_size: int = 32
+
+    def network_input(self, method: str, preset: str) -> str | None:
+        """The network input size "WxH" a method trains at on a preset (None: the config's own)."""
+        return self.method_input_size.get(method, {}).get(preset, self.input_size.get(preset))
 
 
 SIZES: dict[str, RunSize] = {
@@ -93,11 +105,14 @@ SIZES: dict[str, RunSize] = {
     # Rendered at the presets' sizes, seen by the network at 128x64 (driving) and 112x112 (cvgl): the `small`
     # MN trains at about 150 pairs/s at 128x64 on 2 cores, and two cells run side by side with
     # one thread each at about 45 pairs/s: 12 epochs of 4,800 pairs take about 25 minutes a cell.
+    # Deep-Homo's HomographyNet keeps full resolution through its first conv pairs (64 channels): about 17x the
+    # small SN's cost per pixel (1.9 s per batch of 32 at 128x64 on one thread), so it sees half the side length.
     "full": RunSize(
         "full",
         pairs=6000,
         size={"driving": "224x112", "cvgl": "112x112"},
         input_size={"driving": "128x64", "cvgl": "112x112"},
+        method_input_size={"deep-homo": {"driving": "64x32", "cvgl": "56x56"}},
         max_epochs=12,
     ),
 }

@@ -89,8 +89,31 @@ class BenchmarkRunner:
         )
         if size:
             cmd += ["--size", size]
+        source = self._sibling(protocol, folder)
+        if source is not None:  # the same renders under another split protocol: reuse them instead of rendering
+            cmd = _cli("generate", "--from", str(source), "--split", protocol.split, "--out", str(folder), "--quiet")
         self._run(cmd, self.work / "logs" / f"generate-{folder.name}.log")
         return folder
+
+    def _sibling(self, protocol: Protocol, folder: Path) -> Path | None:
+        """A finished dataset of the same preset, seed and run size under another split protocol, if ``folder`` is
+        not finished itself: its images are reused (a partly reused ``folder`` resumes the same way)."""
+        from stereocalib.synth.dataset import read_meta
+
+        def finished(path: Path) -> bool:
+            try:
+                meta = read_meta(path)
+            except StereocalibError:
+                return False
+            return bool(meta.get("complete")) and meta.get("pairs") == self.size.pairs and meta.get("seed") == self.seed
+
+        if finished(folder):
+            return None
+        for other in ("frames", "episodes"):
+            path = folder.with_name(f"{protocol.preset}-{other}-{self.size.name}")
+            if other != protocol.split and finished(path):
+                return path
+        return None
 
     def train_key(self, protocol: Protocol) -> str:
         return "-".join([protocol.preset, protocol.split, *(a.strip("-") for a in protocol.train_args)])
@@ -106,8 +129,9 @@ class BenchmarkRunner:
                    "--split", protocol.split, "--seed", str(self.seed), *protocol.train_args)  # fmt: skip
         if swaps_backbone(config):
             cmd += ["--backbone", self.size.backbone]
-        if protocol.preset in self.size.input_size:
-            cmd += ["--input-size", self.size.input_size[protocol.preset]]
+        input_size = self.size.network_input(method, protocol.preset)
+        if input_size:
+            cmd += ["--input-size", input_size]
         if not (run / "done").exists():
             self._run(cmd + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{method}.log")
             atomic_write_text(run / "done", time.strftime("%Y-%m-%d %H:%M:%S\n"))
@@ -151,6 +175,7 @@ class BenchmarkRunner:
             "pairs": self.size.pairs,
             "image_size": self.size.size.get(protocol.preset),
             "backbone": self.size.backbone,
+            "input_size": self.size.network_input(config_method, protocol.preset) if config_method else None,
             "max_epochs": self.size.max_epochs,
             "seed": self.seed,
             "config": (self.configs / f"{config_method}.yaml").read_text(encoding="utf-8") if config_method else None,
