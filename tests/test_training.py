@@ -271,7 +271,26 @@ def test_average_predicts_the_arithmetic_training_mean(dataset, tmp_path):
     predictions = pd.read_csv(out / "predictions.csv", dtype={"id": str})
     for name in ("fx", "u0", "baseline", "pitch", "tz", "disparity"):
         assert predictions[f"pred_{name}"].to_numpy() == pytest.approx(train_rows[name].mean(), rel=1e-5), name
-    assert json.loads((out / "metrics.json").read_text())["method"] == "average"
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["method"] == "average"
+    # The errors are known (test label - training mean), so metrics.json is checked against hand formulas.
+    test_rows = labels[labels["split"] == "test"]
+    assert metrics["n"] == len(test_rows) == len(predictions)
+    for name in ("fx", "baseline", "tz", "disparity"):
+        errors = np.abs(test_rows[name].to_numpy() - train_rows[name].mean())
+        assert metrics["mae"][name] == pytest.approx(errors.mean(), rel=1e-4), name
+        assert metrics["nmae"][name] == pytest.approx(errors.mean() / np.abs(test_rows[name]).mean(), rel=1e-4), name
+    pitch_errors_deg = np.degrees(np.abs(test_rows["pitch"].to_numpy() - train_rows["pitch"].mean()))
+    assert metrics["median_ae"]["pitch"] == pytest.approx(np.median(pitch_errors_deg), rel=1e-4)
+    width = predictions["width"].to_numpy()
+
+    def hfov(fx):
+        return np.degrees(2 * np.arctan(width / (2 * fx)))
+
+    hfov_errors = np.abs(hfov(train_rows["fx"].mean()) - hfov(test_rows["fx"].to_numpy()))
+    assert 0 < hfov_errors.min() < 5 < hfov_errors.max()  # the thresholds really separate the pairs
+    for t in range(6):
+        assert metrics["hfov_acc"][str(t)] == pytest.approx(np.mean(hfov_errors <= t)), t
 
 
 @pytest.mark.parametrize("method", ["deep-homo", "deep-calib"])
