@@ -1,0 +1,43 @@
+"""Refresh the README's result tables from the committed benchmark cells.
+
+Each block between ``<!-- results:NAME -->`` and ``<!-- /results -->`` in the README is replaced: NAME a protocol
+(its headline table, ``stereocalib.benchmark.tables.headline_table``) or ``FRAMES-vs-EPISODES`` (the split-gap
+table of two protocols). Nothing else in the file changes; it is written atomically.
+
+Usage: python bench/readme_tables.py [--readme README.md] [--results benchmarks/results]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from stereocalib.atomic import atomic_write_text
+from stereocalib.benchmark.tables import headline_table, load_results, split_gap_table
+
+BLOCK = re.compile(r"(<!-- results:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.S)
+
+
+def block(name: str, results: dict[str, dict]) -> str:
+    if "-vs-" in name:
+        frames, episodes = name.split("-vs-")
+        return split_gap_table(results[frames], results[episodes])
+    return headline_table(results[name])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--readme", type=Path, default=Path("README.md"))
+    parser.add_argument("--results", type=Path, default=Path("benchmarks/results"))
+    args = parser.parse_args()
+    results = load_results(args.results)
+    text = args.readme.read_text(encoding="utf-8")
+    names = [m["name"] for m in BLOCK.finditer(text)]
+    text = BLOCK.sub(lambda m: m[1] + block(m["name"], results) + m[4], text)
+    atomic_write_text(args.readme, text)
+    print(f"{args.readme}: refreshed {', '.join(names) or 'no blocks'}")
+
+
+if __name__ == "__main__":
+    main()
