@@ -17,7 +17,8 @@ def test_figures_written(tmp_path):
     plots.error_histograms(t, p, tmp_path / "hist.png")
     plots.hfov_accuracy_curve({"a": rng.uniform(0, 5, 50), "b": np.array([])}, tmp_path / "hfov.png")
     plots.parameter_boxplots({"synthetic": t, "other": p}, ["fx", "pitch", "tz"], tmp_path / "box.png")
-    for name in ("scatter", "hist", "hfov", "box"):
+    plots.nmae_bars({"a": {"fx": 0.1, "tz": None, "tx": 5.0}, "b": {"fx": 0.2, "tz": 0.3}}, tmp_path / "nmae.png")
+    for name in ("scatter", "hist", "hfov", "box", "nmae"):
         with Image.open(tmp_path / f"{name}.png") as im:
             assert im.size[0] > 200 and im.size[1] > 200
-    assert sorted(f.name for f in tmp_path.iterdir()) == ["box.png", "hfov.png", "hist.png", "scatter.png"]
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["box.png", "hfov.png", "hist.png", "nmae.png", "scatter.png"]

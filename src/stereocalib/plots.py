@@ -107,6 +107,34 @@ def hfov_accuracy_curve(
     save_figure(fig, path)
 
 
+def nmae_bars(
+    nmae: Mapping[str, Mapping[str, float | None]], path: str | os.PathLike, title: str = "", cap: float = 2.0
+) -> None:
+    """Grouped bars of NMAE per parameter, one colour per method (``nmae``: method -> parameter -> value; None =
+    not estimated, left empty). Bars above ``cap`` are clipped and labelled with their value."""
+    methods = list(nmae)
+    params = [p for p in dict.fromkeys(k for m in methods for k in nmae[m]) if any(nmae[m].get(p) is not None
+                                                                               for m in methods)]  # fmt: skip
+    fig, ax = plt.subplots(figsize=(10.0, 4.0))
+    width = 0.8 / max(1, len(methods))
+    x = np.arange(len(params))
+    for i, method in enumerate(methods):
+        values = np.array([np.nan if nmae[method].get(p) is None else nmae[method][p] for p in params], float)
+        bars = ax.bar(x + (i - (len(methods) - 1) / 2) * width, np.minimum(values, cap), width, label=method)
+        for bar, v in zip(bars, values):
+            if np.isfinite(v) and v > cap:
+                ax.text(bar.get_x() + bar.get_width() / 2, cap, f"{v:.3g}", ha="center", va="bottom", fontsize=6,
+                        rotation=90)  # fmt: skip
+    ax.set_xticks(x, params)
+    ax.set_ylabel("NMAE (MAE / mean |y|)")
+    finite = [v for m in methods for v in nmae[m].values() if v is not None and np.isfinite(v)]
+    ax.set_ylim(0, min(cap, max(finite, default=cap)) * 1.15)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(title or "NMAE per parameter", fontsize=10)
+    save_figure(fig, path)
+
+
 def parameter_boxplots(
     labels: Mapping[str, Mapping[str, np.ndarray]], names: Sequence[str], path: str | os.PathLike, title: str = ""
 ) -> None:

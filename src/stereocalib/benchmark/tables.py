@@ -129,11 +129,12 @@ def split_gap_table(frames: dict[str, dict], episodes: dict[str, dict]) -> str:
 
 
 def protocol_figures(results: Path, protocol: str, methods: dict[str, dict]) -> str:
-    """``<protocol>/hfov_accuracy.png`` over every method that estimates fx (from the cells' predictions.csv),
-    plus any cell figures missing (cells evaluated before figures existed); returns a Markdown image line."""
+    """``<protocol>/nmae.png`` (NMAE bars of every method), ``<protocol>/hfov_accuracy.png`` over every method that
+    estimates fx (from the cells' predictions.csv), plus any cell figures missing (cells evaluated before figures
+    existed); returns the Markdown image lines."""
     import pandas as pd
 
-    from stereocalib.plots import evaluation_figures, hfov_accuracy_curve, hfov_errors_deg
+    from stereocalib.plots import evaluation_figures, hfov_accuracy_curve, hfov_errors_deg, nmae_bars
 
     errors = {}
     for method in methods:
@@ -146,10 +147,15 @@ def protocol_figures(results: Path, protocol: str, methods: dict[str, dict]) -> 
             evaluation_figures(predictions, cell, method, given)
         if "fx" not in given and "pred_fx" in predictions and predictions["pred_fx"].notna().any():
             errors[method] = hfov_errors_deg(predictions)
-    if not errors:
-        return ""
-    hfov_accuracy_curve(errors, results / protocol / "hfov_accuracy.png", title=f"HFoV accuracy, {protocol}")
-    return f"\n![HFoV accuracy, {protocol}]({protocol}/hfov_accuracy.png)\n"
+    lines = ""
+    if methods:
+        nmae = {m: {p: v["nmae"].get(p) for p in PAPER_PARAMS} for m, v in methods.items()}
+        nmae_bars(nmae, results / protocol / "nmae.png", title=f"NMAE per parameter, {protocol}")
+        lines += f"\n![NMAE per parameter, {protocol}]({protocol}/nmae.png)\n"
+    if errors:
+        hfov_accuracy_curve(errors, results / protocol / "hfov_accuracy.png", title=f"HFoV accuracy, {protocol}")
+        lines += f"\n![HFoV accuracy, {protocol}]({protocol}/hfov_accuracy.png)\n"
+    return lines
 
 
 def write_tables(results: Path) -> Path:
