@@ -162,7 +162,7 @@ def parameter_boxplots(
 
 def columns(predictions, prefix: str) -> dict[str, np.ndarray]:
     """``{P: values}`` of a predictions table's ``<prefix>P`` columns (``true_`` or ``pred_``)."""
-    return {c[len(prefix) :]: predictions[c].to_numpy(dtype=float) for c in predictions.columns if c.startswith(prefix)}
+    return {c[len(prefix):]: predictions[c].to_numpy(dtype=float) for c in predictions.columns if c.startswith(prefix)}
 
 
 def hfov_errors_deg(predictions) -> np.ndarray:

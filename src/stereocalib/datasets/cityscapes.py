@@ -78,3 +78,4 @@ class Cityscapes(StereoDataset):
 
     def _read_disparity(self, path: Path) -> np.ndarray:
         return read_disparity_png(path, offset=1.0)
+
