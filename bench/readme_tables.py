@@ -19,11 +19,14 @@ from stereocalib.benchmark.tables import headline_table, load_results, split_gap
 BLOCK = re.compile(r"(<!-- results:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.S)
 
 
-def block(name: str, results: dict[str, dict]) -> str:
+def block(name: str, results: dict[str, dict]) -> str | None:
+    """The new text of block NAME, or None when the results it needs are not there (the block is kept)."""
     if "-vs-" in name:
         frames, episodes = name.split("-vs-")
-        return split_gap_table(results[frames], results[episodes])
-    return headline_table(results[name])
+        if frames in results and episodes in results:
+            return split_gap_table(results[frames], results[episodes])
+        return None
+    return headline_table(results[name]) if name in results else None
 
 
 def main() -> None:
@@ -33,10 +36,17 @@ def main() -> None:
     args = parser.parse_args()
     results = load_results(args.results)
     text = args.readme.read_text(encoding="utf-8")
-    names = [m["name"] for m in BLOCK.finditer(text)]
-    text = BLOCK.sub(lambda m: m[1] + block(m["name"], results) + m[4], text)
+    done, kept = [], []
+
+    def replace(m: re.Match) -> str:
+        new = block(m["name"], results)
+        (kept if new is None else done).append(m["name"])
+        return m[0] if new is None else m[1] + new + m[4]
+
+    text = BLOCK.sub(replace, text)
     atomic_write_text(args.readme, text)
-    print(f"{args.readme}: refreshed {', '.join(names) or 'no blocks'}")
+    print(f"{args.readme}: refreshed {', '.join(done) or 'no blocks'}" + (f"; no results for {', '.join(kept)}"
+                                                                          if kept else ""))  # fmt: skip
 
 
 if __name__ == "__main__":
