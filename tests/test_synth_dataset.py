@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -284,6 +285,18 @@ def test_resplit_equals_generating_under_the_other_protocol(tmp_path):
     (resplit / "camera" / "000011.json").unlink()
     assert ds.resplit_dataset(episodes, resplit, "frames", progress=False).skipped == 44
     assert_same_folders(resplit, frames)
+
+
+def test_a_second_writer_waits_for_the_first(tmp_path, capfd):
+    root = tmp_path / "data"
+    with ds.writer_lock(root):  # "another process" holds the folder
+        worker = threading.Thread(target=write, args=(root,), kwargs={"pairs": 4})
+        worker.start()
+        worker.join(timeout=1.0)
+        assert worker.is_alive() and not (root / "meta.json").exists()  # waiting, nothing written
+    worker.join(timeout=30)
+    assert not worker.is_alive() and ds.read_meta(root)["complete"]
+    assert "another process is writing this dataset; waiting" in capfd.readouterr().err
 
 
 def test_resplit_refuses_unfinished_or_mismatched_folders(tmp_path):

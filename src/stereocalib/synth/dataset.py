@@ -19,8 +19,10 @@ antialias) gives byte-identical files for any number of workers; ``meta.json`` d
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import functools
+import inspect
 import io
 import json
 import math
@@ -308,6 +310,41 @@ def _remove_stale_temporaries(root: Path) -> None:
             tmp.unlink(missing_ok=True)
 
 
+@contextlib.contextmanager
+def writer_lock(root: str | os.PathLike) -> Iterator[None]:
+    """Hold the exclusive lock on writing dataset folder ``root`` (a ``.NAME.lock`` file beside it): a second
+    writer says on stderr that it waits, then waits for the first to finish. No lock where ``fcntl`` is missing."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: one writer per folder is then up to the user
+        yield
+        return
+    root = Path(root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with open(root.parent / f".{root.name}.lock", "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"{root}: another process is writing this dataset; waiting for it to finish", file=sys.stderr)
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _one_writer(func: Callable) -> Callable:
+    """Run ``func`` holding :func:`writer_lock` on its ``root`` argument."""
+    signature = inspect.signature(func)
+
+    @functools.wraps(func)
+    def locked(*args, **kwargs):
+        with writer_lock(signature.bind(*args, **kwargs).arguments["root"]):
+            return func(*args, **kwargs)
+
+    return locked
+
+
 def write_labels(root: Path, rows: dict[int, dict[str, Any]]) -> None:
     """labels.csv (atomically) from per-pair rows keyed by index, sorted by index."""
     buffer = io.StringIO()
@@ -318,6 +355,7 @@ def write_labels(root: Path, rows: dict[int, dict[str, Any]]) -> None:
     atomic_write_text(root / "labels.csv", buffer.getvalue())
 
 
+@_one_writer
 def write_dataset(
     root: str | os.PathLike,
     preset: str,
@@ -419,6 +457,7 @@ def _link_or_copy(source: Path, target: Path) -> None:
     os.replace(tmp, target)
 
 
+@_one_writer
 def resplit_dataset(
     source: str | os.PathLike, root: str | os.PathLike, split: str, progress: bool = True
 ) -> WriteSummary:
