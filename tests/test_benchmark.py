@@ -57,7 +57,8 @@ def test_split_gap_table_divides_episodes_by_frames_error():
         return {"nmae": {"fx": fx, "pitch": None}, "median_ae": {"pitch": pitch, "tz": 0.1, "baseline": 0.02}}
 
     text = split_gap_table({"sn-cpl-a": m(0.1, 1.0), "only-frames": m(1, 1)}, {"sn-cpl-a": m(0.25, 2.0)})
-    assert "| sn-cpl-a | 0.1 | 0.25 | 2.50 | 1 | 2 | 10 | 10 | 2 | 2 |" in text and "only-frames" not in text
+    assert "| sn-cpl-a | 0.1 | 0.25 | 2.50 | 0.1 | 0.25 | 1 | 2 | 10 | 10 | 2 | 2 |" in text
+    assert "only-frames" not in text
 
 
 def test_tables_put_the_paper_beside_cvgl_results():

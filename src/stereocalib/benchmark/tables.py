@@ -100,9 +100,10 @@ def split_gap_table(frames: dict[str, dict], episodes: dict[str, dict]) -> str:
     """Markdown: per method in both protocols, the mean NMAE over the paper parameters it estimates and the
     headline errors under each split, and how many times larger the episodes error is (the frames flattery)."""
     lines = [
-        "| method | mean NMAE frames | mean NMAE episodes | x | pitch med frames [deg] | pitch med episodes [deg] "
-        "| height med frames [cm] | height med episodes [cm] | baseline med frames [cm] | baseline med episodes [cm] |",
-        "|---|" + "---|" * 9,
+        "| method | mean NMAE frames | mean NMAE episodes | x | fx NMAE frames | fx NMAE episodes "
+        "| pitch med frames [deg] | pitch med episodes [deg] | height med frames [cm] | height med episodes [cm] "
+        "| baseline med frames [cm] | baseline med episodes [cm] |",
+        "|---|" + "---|" * 11,
     ]
 
     def mean_nmae(m: dict) -> float | None:
@@ -116,7 +117,7 @@ def split_gap_table(frames: dict[str, dict], episodes: dict[str, dict]) -> str:
         f, e = frames[method], episodes[method]
         a, b = mean_nmae(f), mean_nmae(e)
         ratio = "-" if a is None or b is None or a == 0 else f"{b / a:.2f}"
-        cells = [fmt(a), fmt(b), ratio]
+        cells = [fmt(a), fmt(b), ratio, fmt(f["nmae"].get("fx")), fmt(e["nmae"].get("fx"))]
         for param, scale in (("pitch", 1.0), ("tz", 100.0), ("baseline", 100.0)):
             cells += [fmt(f["median_ae"].get(param), scale), fmt(e["median_ae"].get(param), scale)]
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
