@@ -45,8 +45,8 @@ def main() -> None:
 
     text = BLOCK.sub(replace, text)
     atomic_write_text(args.readme, text)
-    print(f"{args.readme}: refreshed {', '.join(done) or 'no blocks'}" + (f"; no results for {', '.join(kept)}"
-                                                                          if kept else ""))  # fmt: skip
+    missing = f"; no results for {', '.join(kept)}" if kept else ""
+    print(f"{args.readme}: refreshed {', '.join(done) or 'no blocks'}{missing}")
 
 
 if __name__ == "__main__":

@@ -113,8 +113,7 @@ def nmae_bars(
     """Grouped bars of NMAE per parameter, one colour per method (``nmae``: method -> parameter -> value; None =
     not estimated, left empty). Bars above ``cap`` are clipped and labelled with their value."""
     methods = list(nmae)
-    params = [p for p in dict.fromkeys(k for m in methods for k in nmae[m]) if any(nmae[m].get(p) is not None
-                                                                               for m in methods)]  # fmt: skip
+    params = list(dict.fromkeys(p for m in methods for p, v in nmae[m].items() if v is not None))
     fig, ax = plt.subplots(figsize=(10.0, 4.0))
     width = 0.8 / max(1, len(methods))
     x = np.arange(len(params))
@@ -168,9 +167,8 @@ def columns(predictions, prefix: str) -> dict[str, np.ndarray]:
 def hfov_errors_deg(predictions) -> np.ndarray:
     """|HFoV error| (deg) per row of a predictions table with true_fx, pred_fx and width (NaN where unknown)."""
     width = predictions["width"].to_numpy(dtype=float)
-    true, pred = (
-        np.degrees(2 * np.arctan(width / (2 * predictions[c].to_numpy(dtype=float)))) for c in ("true_fx", "pred_fx")
-    )
+    true, pred = (np.degrees(2 * np.arctan(width / (2 * predictions[c].to_numpy(dtype=float))))
+                  for c in ("true_fx", "pred_fx"))
     return np.abs(pred - true)
 
 

@@ -99,6 +99,7 @@ class BenchmarkRunner:
         """A finished dataset of the same preset, seed and run size under another split protocol, if ``folder`` is
         not finished itself: its images are reused (a partly reused ``folder`` resumes the same way)."""
         from stereocalib.synth.dataset import read_meta
+        from stereocalib.synth.splits import PROTOCOLS
 
         def finished(path: Path) -> bool:
             try:
@@ -109,7 +110,7 @@ class BenchmarkRunner:
 
         if finished(folder):
             return None
-        for other in ("frames", "episodes"):
+        for other in PROTOCOLS:
             path = folder.with_name(f"{protocol.preset}-{other}-{self.size.name}")
             if other != protocol.split and finished(path):
                 return path

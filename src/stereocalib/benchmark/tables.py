@@ -107,7 +107,7 @@ def split_gap_table(frames: dict[str, dict], episodes: dict[str, dict]) -> str:
     ]
 
     def mean_nmae(m: dict) -> float | None:
-        values = [m["nmae"][p] for p in PAPER_PARAMS if m["nmae"].get(p) is not None and p not in m.get("given", ())]
+        values = [m["nmae"][p] for p in PAPER_PARAMS if m["nmae"].get(p) is not None]  # None: given or not estimated
         return sum(values) / len(values) if values else None
 
     def fmt(v: float | None, scale: float = 1.0) -> str:
