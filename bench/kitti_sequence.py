@@ -32,10 +32,14 @@ def errors(rig, truth, width: int) -> dict[str, float]:
     """Signed errors of fx (px, %), baseline (m, %) and HFoV (deg), with the rig's claimed 1-sigmas."""
     sigma = rig.extra["uncertainty"]
     return {
-        "fx": rig.fx, "fx_err_px": rig.fx - truth.fx, "fx_err_pct": 100.0 * (rig.fx / truth.fx - 1.0),
+        "fx": rig.fx,
+        "fx_err_px": rig.fx - truth.fx,
+        "fx_err_pct": 100.0 * (rig.fx / truth.fx - 1.0),
         "fx_sigma_px": sigma["fx"],
-        "baseline": rig.baseline, "baseline_err_m": rig.baseline - truth.baseline,
-        "baseline_err_pct": 100.0 * (rig.baseline / truth.baseline - 1.0), "baseline_sigma_m": sigma["baseline"],
+        "baseline": rig.baseline,
+        "baseline_err_m": rig.baseline - truth.baseline,
+        "baseline_err_pct": 100.0 * (rig.baseline / truth.baseline - 1.0),
+        "baseline_sigma_m": sigma["baseline"],
         "hfov_err_deg": math.degrees(rig.hfov(width) - truth.hfov(width)),
     }
 
@@ -61,28 +65,44 @@ def main(argv: list[str] | None = None) -> dict:
     width = rigs[0].extra["image_size"][0]
     per_frame = [{"frame": f.name, **errors(f.rig, truth, width)} for f in frames if f.rig is not None]
 
-    keys = ("fx_err_px", "fx_err_pct", "fx_sigma_px", "baseline_err_m", "baseline_err_pct", "baseline_sigma_m",
-            "hfov_err_deg")
+    keys = (
+        "fx_err_px",
+        "fx_err_pct",
+        "fx_sigma_px",
+        "baseline_err_m",
+        "baseline_err_pct",
+        "baseline_sigma_m",
+        "hfov_err_deg",
+    )
     fused = {}
-    print(f"{'frames':>6} {'windows':>7} {'|fx err| px':>12} {'%':>6} {'sigma px':>9} {'|b err| m':>10} {'%':>6} "
-          f"{'sigma m':>8} {'|hfov err| deg':>15}")
+    print(
+        f"{'frames':>6} {'windows':>7} {'|fx err| px':>12} {'%':>6} {'sigma px':>9} {'|b err| m':>10} {'%':>6} "
+        f"{'sigma m':>8} {'|hfov err| deg':>15}"
+    )
     for n in range(1, len(rigs) + 1):
-        windows = [errors(calibrator.fuse(rigs[i:i + n]), truth, width) for i in range(len(rigs) - n + 1)]
+        windows = [errors(calibrator.fuse(rigs[i : i + n]), truth, width) for i in range(len(rigs) - n + 1)]
         fused[str(n)] = {"windows": len(windows), **{k: mean_abs(windows, k) for k in keys}}
         if n == len(rigs):
             fused[str(n)]["estimate"] = windows[0]
         r = fused[str(n)]
-        print(f"{n:>6} {len(windows):>7} {r['fx_err_px']:12.1f} {r['fx_err_pct']:6.1f} {r['fx_sigma_px']:9.1f} "
-              f"{r['baseline_err_m']:10.4f} {r['baseline_err_pct']:6.1f} {r['baseline_sigma_m']:8.4f} "
-              f"{r['hfov_err_deg']:15.2f}")
+        print(
+            f"{n:>6} {len(windows):>7} {r['fx_err_px']:12.1f} {r['fx_err_pct']:6.1f} {r['fx_sigma_px']:9.1f} "
+            f"{r['baseline_err_m']:10.4f} {r['baseline_err_pct']:6.1f} {r['baseline_sigma_m']:8.4f} "
+            f"{r['hfov_err_deg']:15.2f}"
+        )
 
     results = {
-        "dataset": args.data.name, "image_size": rigs[0].extra["image_size"], "model": args.model or "shipped",
+        "dataset": args.data.name,
+        "image_size": rigs[0].extra["image_size"],
+        "model": args.model or "shipped",
         "uncertainty_source": calibrator.stats.source,
         "truth": {"fx": truth.fx, "baseline": truth.baseline},
         "note": "mean absolute errors over all windows of N consecutive frames; *_sigma: the mean claimed 1-sigma",
-        "frames": per_frame, "skipped": [f.name for f in frames if f.rig is None],
-        "single_frame": fused["1"], "fused": fused, "seconds_per_frame": seconds / len(frames),
+        "frames": per_frame,
+        "skipped": [f.name for f in frames if f.rig is None],
+        "single_frame": fused["1"],
+        "fused": fused,
+        "seconds_per_frame": seconds / len(frames),
     }
     atomic_write_text(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         rows = {
             "read_pair (2 PNG decodes)": loading,
             "resize both to the input size": timed(
-                lambda: (calibrator.network_input(left), calibrator.network_input(right)), args.repeats),
+                lambda: (calibrator.network_input(left), calibrator.network_input(right)), args.repeats
+            ),
             "network, batch 1 (one pair)": timed(lambda: model(l_net, r_net), args.repeats),
             "network, batch 2 (pair + mirror)": timed(lambda: model(*pair_and_mirror), args.repeats),
             "predict() from arrays, end to end": timed(lambda: calibrator.predict(left, right), args.repeats),
@@ -72,13 +73,18 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         rows["predict() without the mirror pass"] = timed(lambda: calibrator.predict(left, right), args.repeats)
     w, h = calibrator.input_size
     config = calibrator.config
-    print(f"model {args.model or 'shipped'}: {config.arch} {config.backbone}, input {w}x{h}; images "
-          f"{left.shape[1]}x{left.shape[0]}; {args.threads} threads, {args.repeats} calls per row")
+    print(
+        f"model {args.model or 'shipped'}: {config.arch} {config.backbone}, input {w}x{h}; images "
+        f"{left.shape[1]}x{left.shape[0]}; {args.threads} threads, {args.repeats} calls per row"
+    )
     print(f"{'step':<36}{'median ms':>10}{'p10':>8}{'p90':>8}")
     summary = {}
     for name, ms in rows.items():
-        summary[name] = {"median": float(np.median(ms)), "p10": float(np.percentile(ms, 10)),
-                         "p90": float(np.percentile(ms, 90))}
+        summary[name] = {
+            "median": float(np.median(ms)),
+            "p10": float(np.percentile(ms, 10)),
+            "p90": float(np.percentile(ms, 90)),
+        }
         s = summary[name]
         print(f"{name:<36}{s['median']:>10.2f}{s['p10']:>8.2f}{s['p90']:>8.2f}")
     return summary

@@ -44,33 +44,54 @@ def main(argv: list[str] | None = None) -> dict:
     prior = kitti.read(args.data / "calib.txt", cameras=(2, 3))
 
     frames = []
-    print(f"{'frame':>8} {'height m':>9} {'pitch deg':>10} {'roll deg':>9} {'inliers':>8} {'resid m':>8} "
-          f"{'points':>7} {'s':>6}")
+    print(
+        f"{'frame':>8} {'height m':>9} {'pitch deg':>10} {'roll deg':>9} {'inliers':>8} {'resid m':>8} "
+        f"{'points':>7} {'s':>6}"
+    )
     for left_path in lefts:
         left, right = _load(left_path), _load(args.data / "image_3" / left_path.name)
         t0 = time.perf_counter()
         result = refine(left, right, prior)
         seconds = time.perf_counter() - t0
         g = result.diagnostics["ground"]
-        row = {"frame": left_path.stem, "tz": result.rig.tz, "pitch_deg": math.degrees(result.rig.pitch),
-               "roll_deg": math.degrees(result.rig.roll), "reliable": g["reliable"], "reason": g["reason"],
-               "inlier_ratio": g["inlier_ratio"], "residual_m": g["residual_m"], "n_points": g["n_points"],
-               "sigma": {"pitch_deg": math.degrees(g["sigma"]["pitch"]), "roll_deg": math.degrees(g["sigma"]["roll"]),
-                         "tz": g["sigma"]["tz"]},
-               "seconds": seconds, "seconds_matching": result.diagnostics["seconds_matching"]}
+        row = {
+            "frame": left_path.stem,
+            "tz": result.rig.tz,
+            "pitch_deg": math.degrees(result.rig.pitch),
+            "roll_deg": math.degrees(result.rig.roll),
+            "reliable": g["reliable"],
+            "reason": g["reason"],
+            "inlier_ratio": g["inlier_ratio"],
+            "residual_m": g["residual_m"],
+            "n_points": g["n_points"],
+            "sigma": {
+                "pitch_deg": math.degrees(g["sigma"]["pitch"]),
+                "roll_deg": math.degrees(g["sigma"]["roll"]),
+                "tz": g["sigma"]["tz"],
+            },
+            "seconds": seconds,
+            "seconds_matching": result.diagnostics["seconds_matching"],
+        }
         frames.append(row)
-        print(f"{row['frame']:>8} {row['tz']:9.3f} {row['pitch_deg']:10.3f} {row['roll_deg']:9.3f} "
-              f"{row['inlier_ratio']:8.2f} {row['residual_m']:8.3f} {row['n_points']:7d} {seconds:6.2f}"
-              + ("" if row["reliable"] else f"  not reliable: {row['reason']}"))
+        print(
+            f"{row['frame']:>8} {row['tz']:9.3f} {row['pitch_deg']:10.3f} {row['roll_deg']:9.3f} "
+            f"{row['inlier_ratio']:8.2f} {row['residual_m']:8.3f} {row['n_points']:7d} {seconds:6.2f}"
+            + ("" if row["reliable"] else f"  not reliable: {row['reason']}")
+        )
 
     median = {k: statistics.median(f[k] for f in frames) for k in ("tz", "pitch_deg", "roll_deg", "seconds")}
-    print(f"{'median':>8} {median['tz']:9.3f} {median['pitch_deg']:10.3f} {median['roll_deg']:9.3f} "
-          f"{'':>8} {'':>8} {'':>7} {median['seconds']:6.2f}")
+    print(
+        f"{'median':>8} {median['tz']:9.3f} {median['pitch_deg']:10.3f} {median['roll_deg']:9.3f} "
+        f"{'':>8} {'':>8} {'':>7} {median['seconds']:6.2f}"
+    )
     results = {
-        "dataset": str(args.data.name), "image_size": list(left.shape[1::-1]),
+        "dataset": str(args.data.name),
+        "image_size": list(left.shape[1::-1]),
         "prior": {k: (v if math.isfinite(v) else None) for k, v in prior.to_dict().items()},
         "method": "stereocalib.refine.refine (SGBM + left-right check, RANSAC ground plane, upright prior)",
-        "expected": {"tz": 1.65, "pitch_deg": 0.0}, "frames": frames, "median": median,
+        "expected": {"tz": 1.65, "pitch_deg": 0.0},
+        "frames": frames,
+        "median": median,
     }
     atomic_write_text(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")

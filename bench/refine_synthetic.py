@@ -24,9 +24,11 @@ from stereocalib.synth.dataset import SyntheticDataset
 
 
 def _line(label: str, pitch_deg: np.ndarray, roll_deg: np.ndarray, tz_m: np.ndarray, extra: str = "") -> str:
-    return (f"{label:<28} pitch {np.median(pitch_deg):6.3f} / {np.mean(pitch_deg):6.3f} deg   roll "
-            f"{np.median(roll_deg):6.3f} / {np.mean(roll_deg):6.3f} deg   height {100 * np.median(tz_m):6.2f} / "
-            f"{100 * np.mean(tz_m):6.2f} cm{extra}")
+    return (
+        f"{label:<28} pitch {np.median(pitch_deg):6.3f} / {np.mean(pitch_deg):6.3f} deg   roll "
+        f"{np.median(roll_deg):6.3f} / {np.mean(roll_deg):6.3f} deg   height {100 * np.median(tz_m):6.2f} / "
+        f"{100 * np.mean(tz_m):6.2f} cm{extra}"
+    )
 
 
 def noise_floor(root: Path, split: str, limit: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -40,8 +42,13 @@ def noise_floor(root: Path, split: str, limit: int | None) -> tuple[np.ndarray, 
         fit = fit_ground(sample["disparity"].numpy(), prior)
         truth = sample["rig"]
         failed += not fit.reliable
-        errors.append((abs(math.degrees(fit.pitch - truth.pitch)), abs(math.degrees(fit.roll - truth.roll)),
-                       abs(fit.tz - truth.tz)))
+        errors.append(
+            (
+                abs(math.degrees(fit.pitch - truth.pitch)),
+                abs(math.degrees(fit.roll - truth.roll)),
+                abs(fit.tz - truth.tz),
+            )
+        )
     e = np.array(errors)
     return e[:, 0], e[:, 1], e[:, 2], failed
 
@@ -58,11 +65,15 @@ def main(argv: list[str] | None = None) -> dict:
     meta = dataset.meta
     protocol = meta.get("split", {}).get("protocol")
     if meta.get("preset") != "driving" or protocol != "episodes":
-        raise SystemExit(f"{args.data}: preset {meta.get('preset')!r}, split {protocol!r}; this bench wants a "
-                         "driving dataset generated with --split episodes")
+        raise SystemExit(
+            f"{args.data}: preset {meta.get('preset')!r}, split {protocol!r}; this bench wants a "
+            "driving dataset generated with --split episodes"
+        )
     size = "x".join(str(s) for s in meta["size"])
-    print(f"{args.data}: driving, {size} px, {meta['pairs']} pairs, split {args.split}: {len(dataset)} pairs"
-          f"{' (right views synthesised)' if args.synth_right else ''}")
+    print(
+        f"{args.data}: driving, {size} px, {meta['pairs']} pairs, split {args.split}: {len(dataset)} pairs"
+        f"{' (right views synthesised)' if args.synth_right else ''}"
+    )
 
     t0 = time.perf_counter()
     metrics, predictions = evaluate_geometric(args.data, args.split, args.synth_right, args.limit, progress=False)
@@ -70,14 +81,23 @@ def main(argv: list[str] | None = None) -> dict:
     err = {k: np.abs(predictions[f"pred_{k}"] - predictions[f"true_{k}"]).to_numpy() for k in ("pitch", "roll", "tz")}
     print(f"{'':<28} (median / mean absolute error)")
     fallback = metrics["refine"]["n_fallback"]
-    print(_line("geometric (SGBM)", np.degrees(err["pitch"]), np.degrees(err["roll"]), err["tz"],
-                f"   {fallback}/{metrics['n']} fell back, {seconds / metrics['n']:.2f} s/pair"))
+    print(
+        _line(
+            "geometric (SGBM)",
+            np.degrees(err["pitch"]),
+            np.degrees(err["roll"]),
+            err["tz"],
+            f"   {fallback}/{metrics['n']} fell back, {seconds / metrics['n']:.2f} s/pair",
+        )
+    )
     pitch, roll, tz, failed = noise_floor(args.data, args.split, args.limit)
     print(_line("noise floor (exact disparity)", pitch, roll, tz, f"   {failed}/{len(pitch)} fits not reliable"))
     if metrics["refine"]["fallback_reasons"]:
         print("fallback reasons:", metrics["refine"]["fallback_reasons"])
-    print(f"disparity at the reference pixel: median {metrics['median_ae']['disparity']:.3f} px, sources "
-          f"{metrics['refine']['disparity_source']}")
+    print(
+        f"disparity at the reference pixel: median {metrics['median_ae']['disparity']:.3f} px, sources "
+        f"{metrics['refine']['disparity_source']}"
+    )
     if args.out is not None:
         print(f"wrote {write_results(args.out, metrics, predictions)}")
     return metrics

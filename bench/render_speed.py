@@ -46,16 +46,20 @@ def main() -> None:
         size = _parse_size(text)
         for preset in ("driving", "cvgl") if size == (112, 112) else ("driving",):
             per = -(-args.pairs // args.workers)
-            jobs = [(preset, args.seed, list(range(k * per, (k + 1) * per + 1)), size, args.antialias,
-                     args.threads) for k in range(args.workers)]
+            jobs = [
+                (preset, args.seed, list(range(k * per, (k + 1) * per + 1)), size, args.antialias, args.threads)
+                for k in range(args.workers)
+            ]
             with ProcessPoolExecutor(args.workers) as pool:
                 times = list(pool.map(_render, jobs))
             n = per * args.workers
             wall = max(t[0] for t in times)
             cpu = sum(t[1] for t in times)
-            print(f"{preset:8s} {size[0]}x{size[1]} antialias {args.antialias}: {n / wall:6.1f} pairs/s, "
-                  f"{1000 * wall / per:6.1f} ms/pair per worker, {1000 * cpu / n:6.1f} CPU ms/pair "
-                  f"(workers {args.workers} x threads {args.threads})")
+            print(
+                f"{preset:8s} {size[0]}x{size[1]} antialias {args.antialias}: {n / wall:6.1f} pairs/s, "
+                f"{1000 * wall / per:6.1f} ms/pair per worker, {1000 * cpu / n:6.1f} CPU ms/pair "
+                f"(workers {args.workers} x threads {args.threads})"
+            )
 
 
 if __name__ == "__main__":

@@ -25,8 +25,12 @@ from stereocalib.synth.dataset import SyntheticDataset
 
 
 def error_row(rig, truth) -> dict[str, float]:
-    return {"fx_pct": 100 * abs(rig.fx / truth.fx - 1), "baseline_pct": 100 * abs(rig.baseline / truth.baseline - 1),
-            "pitch_deg": abs(math.degrees(rig.pitch - truth.pitch)), "tz_m": abs(rig.tz - truth.tz)}
+    return {
+        "fx_pct": 100 * abs(rig.fx / truth.fx - 1),
+        "baseline_pct": 100 * abs(rig.baseline / truth.baseline - 1),
+        "pitch_deg": abs(math.degrees(rig.pitch - truth.pitch)),
+        "tz_m": abs(rig.tz - truth.tz),
+    }
 
 
 def main() -> None:
@@ -50,21 +54,32 @@ def main() -> None:
         for frames in episodes.values():
             frames.sort(key=lambda f: f[0])
             for start in range(0, len(frames) - n + 1, n):
-                window = frames[start:start + n]
+                window = frames[start : start + n]
                 fused = cal.fuse([f[1] for f in window]) if n > 1 else window[0][1]
                 rows.append(error_row(fused, window[0][2]))
         if not rows:
             continue
-        results[str(n)] = {"windows": len(rows), **{f"mean_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]},
-                           **{f"median_{k}": float(np.median([r[k] for r in rows])) for k in rows[0]}}
-    meta = {"data": str(args.data), "split": args.split, "model": args.model or "shipped", "episodes": len(episodes),
-            "pairs": len(ds), "windows": results}
+        results[str(n)] = {
+            "windows": len(rows),
+            **{f"mean_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]},
+            **{f"median_{k}": float(np.median([r[k] for r in rows])) for k in rows[0]},
+        }
+    meta = {
+        "data": str(args.data),
+        "split": args.split,
+        "model": args.model or "shipped",
+        "episodes": len(episodes),
+        "pairs": len(ds),
+        "windows": results,
+    }
     atomic_write_text(Path(args.out), json.dumps(meta, indent=2) + "\n")
     print(f"{'N':>3} {'windows':>8} {'fx %':>8} {'baseline %':>11} {'pitch deg':>10} {'tz m':>8}   (mean; median)")
     for n, r in results.items():
-        print(f"{n:>3} {r['windows']:>8} {r['mean_fx_pct']:>8.2f} {r['mean_baseline_pct']:>11.2f} "
-              f"{r['mean_pitch_deg']:>10.3f} {r['mean_tz_m']:>8.3f}   ({r['median_fx_pct']:.2f}; "
-              f"{r['median_baseline_pct']:.2f}; {r['median_pitch_deg']:.3f}; {r['median_tz_m']:.3f})")
+        print(
+            f"{n:>3} {r['windows']:>8} {r['mean_fx_pct']:>8.2f} {r['mean_baseline_pct']:>11.2f} "
+            f"{r['mean_pitch_deg']:>10.3f} {r['mean_tz_m']:>8.3f}   ({r['median_fx_pct']:.2f}; "
+            f"{r['median_baseline_pct']:.2f}; {r['median_pitch_deg']:.3f}; {r['median_tz_m']:.3f})"
+        )
     print(f"wrote {args.out}")
 
 

@@ -26,10 +26,29 @@ def random_batch(n: int, size: tuple[int, int]) -> dict:
     samples = []
     for i in range(n):
         fx = W * (0.6 + 0.4 * torch.rand((), generator=g).item())
-        rig = StereoRig(fx=fx, fy=fx, u0=W / 2, v0=H / 2, baseline=0.3 + 0.01 * i, tx=1.5, ty=0.1, tz=1.4,
-                        pitch=0.03, yaw=0.01, roll=0.0)
-        samples.append(make_sample(torch.rand(3, H, W, generator=g), torch.rand(3, H, W, generator=g), rig,
-                                   u_ref=W * 0.4, v_ref=H * 0.8, d_ref=4.0 + i % 5))
+        rig = StereoRig(
+            fx=fx,
+            fy=fx,
+            u0=W / 2,
+            v0=H / 2,
+            baseline=0.3 + 0.01 * i,
+            tx=1.5,
+            ty=0.1,
+            tz=1.4,
+            pitch=0.03,
+            yaw=0.01,
+            roll=0.0,
+        )
+        samples.append(
+            make_sample(
+                torch.rand(3, H, W, generator=g),
+                torch.rand(3, H, W, generator=g),
+                rig,
+                u_ref=W * 0.4,
+                v_ref=H * 0.8,
+                d_ref=4.0 + i % 5,
+            )
+        )
     batch = collate(samples)
     batch["size"] = torch.tensor([[float(W), float(H)]] * n)
     return batch
@@ -86,13 +105,21 @@ def main() -> None:
         for arch in ("mn", "sn"):
             params = sum(p.numel() for p in CalibrationNet(arch, backbone).parameters()) / 1e6
             rate, ms = measure(arch, backbone, batch, args.steps)
-            rows.append({"backbone": backbone, "arch": arch, "params_m": params, "train_pairs_per_s": rate,
-                         "infer_ms_per_pair": ms})
+            rows.append(
+                {
+                    "backbone": backbone,
+                    "arch": arch,
+                    "params_m": params,
+                    "train_pairs_per_s": rate,
+                    "infer_ms_per_pair": ms,
+                }
+            )
             print(f"| {backbone} | {arch.upper()} | {params:.1f} | {rate:.1f} | {ms:.1f} |", flush=True)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"size": list(size), "batch_size": args.batch_size, "threads": args.threads, "rows": rows},
-                      fh, indent=2)
+            json.dump(
+                {"size": list(size), "batch_size": args.batch_size, "threads": args.threads, "rows": rows}, fh, indent=2
+            )
 
 
 if __name__ == "__main__":

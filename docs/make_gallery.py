@@ -27,8 +27,10 @@ def _indices(preset: str, town: int) -> list[int]:
 
 def _caption(s: RenderedSample) -> str:
     r = s.rig
-    return (f"ep {s.episode} fr {s.frame}  HFoV {math.degrees(r.hfov(s.left.shape[1])):.0f}  b {r.baseline:.2f}"
-            f"  tz {r.tz:.2f}  pitch {math.degrees(r.pitch):.1f}")
+    return (
+        f"ep {s.episode} fr {s.frame}  HFoV {math.degrees(r.hfov(s.left.shape[1])):.0f}  b {r.baseline:.2f}"
+        f"  tz {r.tz:.2f}  pitch {math.degrees(r.pitch):.1f}"
+    )
 
 
 def _block(title: str, samples: list[RenderedSample], cols: int) -> Image.Image:
@@ -40,8 +42,7 @@ def _block(title: str, samples: list[RenderedSample], cols: int) -> Image.Image:
     draw.text((4, 4), title, fill=(0, 0, 0))
     for k, s in enumerate(samples):
         x, y = (k % cols) * cell_w, top + (k // cols) * cell_h
-        img.paste(Image.fromarray(np.concatenate([s.left, np.full((h, 2, 3), 255, np.uint8), s.right], 1)),
-                  (x, y))
+        img.paste(Image.fromarray(np.concatenate([s.left, np.full((h, 2, 3), 255, np.uint8), s.right], 1)), (x, y))
         draw.text((x + 2, y + h), _caption(s), fill=(40, 40, 40))
     return img
 
@@ -55,8 +56,11 @@ def main() -> None:
     for preset, cols in (("driving", 3), ("cvgl", 6)):
         for town in get_preset(preset).towns:
             samples = render_samples(preset, args.seed, _indices(preset, town))
-            blocks.append(_block(f"preset {preset}, town {town} (left | right; angles in degrees, "
-                                 "lengths in metres)", samples, cols))
+            blocks.append(
+                _block(
+                    f"preset {preset}, town {town} (left | right; angles in degrees, lengths in metres)", samples, cols
+                )
+            )
     width = max(b.width for b in blocks)
     out = Image.new("RGB", (width, sum(b.height for b in blocks)), (255, 255, 255))
     y = 0

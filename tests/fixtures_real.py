@@ -27,8 +27,14 @@ P_rect_02: 7.215377e+02 0.000000e+00 6.095593e+02 4.485728e+01 0.000000e+00 7.21
 S_rect_03: 1.242000e+03 3.750000e+02
 P_rect_03: 7.215377e+02 0.000000e+00 6.095593e+02 -3.395242e+02 0.000000e+00 7.215377e+02 1.728540e+02 2.199936e+00 0.000000e+00 0.000000e+00 1.000000e+00 2.729905e-03
 """  # noqa: E501
-KITTI_RAW = {"fx": 721.5377, "fy": 721.5377, "u0": 609.5593, "v0": 172.854,
-             "baseline": (44.85728 + 339.5242) / 721.5377, "baseline_grey": 387.5744 / 721.5377}
+KITTI_RAW = {
+    "fx": 721.5377,
+    "fy": 721.5377,
+    "u0": 609.5593,
+    "v0": 172.854,
+    "baseline": (44.85728 + 339.5242) / 721.5377,
+    "baseline_grey": 387.5744 / 721.5377,
+}
 
 # KITTI odometry sequence 00 calib.txt (2011_10_03 calibration).
 KITTI_ODOMETRY_CALIB = """P0: 7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 0.000000000000e+00 0.000000000000e+00 7.188560000000e+02 1.852157000000e+02 0.000000000000e+00 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 0.000000000000e+00
@@ -36,8 +42,14 @@ P1: 7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 -3.861448000000e+02
 P2: 7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 4.538225000000e+01 0.000000000000e+00 7.188560000000e+02 1.852157000000e+02 -1.130887000000e-01 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 3.779761000000e-03
 P3: 7.188560000000e+02 0.000000000000e+00 6.071928000000e+02 -3.372877000000e+02 0.000000000000e+00 7.188560000000e+02 1.852157000000e+02 2.369057000000e+00 0.000000000000e+00 0.000000000000e+00 1.000000000000e+00 4.915215000000e-03
 """  # noqa: E501
-KITTI_ODOMETRY = {"fx": 718.856, "fy": 718.856, "u0": 607.1928, "v0": 185.2157,
-                  "baseline": (45.38225 + 337.2877) / 718.856, "baseline_grey": 386.1448 / 718.856}
+KITTI_ODOMETRY = {
+    "fx": 718.856,
+    "fy": 718.856,
+    "u0": 607.1928,
+    "v0": 185.2157,
+    "baseline": (45.38225 + 337.2877) / 718.856,
+    "baseline_grey": 386.1448 / 718.856,
+}
 
 # KITTI road benchmark calib (training/calib/um_*.txt style: P0..P3, R0_rect, Tr_cam_to_road), 2011_09_26 rig.
 KITTI_ROAD_CALIB = """P0: 7.215377e+02 0.000000e+00 6.095593e+02 0.000000e+00 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00
@@ -121,11 +133,17 @@ def encode_png16(d: np.ndarray, offset: int) -> np.ndarray:
 def make_cvgl(root: Path, size: int = 112) -> dict:
     """Town1 with two episodes, Town2 with one; fov 150 and 50 give the paper's extreme fx 15.005, 120.092."""
     episodes = {
-        ("Town1", "episode_000"): {"fov": 150, "x": -168.0, "y": -5.0, "z": -1.6, "pitch": -45.0, "yaw": 2.0,
-                                   "roll": -1.0},
+        ("Town1", "episode_000"): {
+            "fov": 150,
+            "x": -168.0,
+            "y": -5.0,
+            "z": -1.6,
+            "pitch": -45.0,
+            "yaw": 2.0,
+            "roll": -1.0,
+        },
         ("Town1", "episode_001"): {"fov": 50, "x": 0.0, "y": 5.0, "z": 0.4, "pitch": 15.0, "yaw": 0.0, "roll": 0.0},
-        ("Town2", "episode_000"): {"fov": 90, "x": -84.0, "y": 0.5, "z": -0.5, "pitch": -12.0, "yaw": 0.0,
-                                   "roll": 0.0},
+        ("Town2", "episode_000"): {"fov": 90, "x": -84.0, "y": 0.5, "z": -0.5, "pitch": -12.0, "yaw": 0.0, "roll": 0.0},
     }
     for (town, ep), params in episodes.items():
         folder = root / town / ep
@@ -190,8 +208,9 @@ def make_kitti_2015(root: Path, h: int = 8, w: int = 24) -> dict:
     return {"root": root, "disparity": d, **KITTI_RAW}
 
 
-def make_kitti_odometry(root: Path, h: int = 8, w: int = 24, frames: int = 3, calib: str = KITTI_ODOMETRY_CALIB
-                        ) -> dict:
+def make_kitti_odometry(
+    root: Path, h: int = 8, w: int = 24, frames: int = 3, calib: str = KITTI_ODOMETRY_CALIB
+) -> dict:
     seq = root / "sequences" / "00"
     seq.mkdir(parents=True, exist_ok=True)
     (seq / "calib.txt").write_text(calib)
@@ -212,8 +231,16 @@ def make_middlebury_q(root: Path) -> dict:
     raw = np.tile(np.linspace(10.0, 60.0, w, dtype=np.float32), (h, 1))
     raw[:5] = np.inf
     write_pfm(scene / "disp0GT.pfm", raw, little_endian=True)
-    return {"root": root / "trainingQ", "scene": scene, "raw": raw, "fx": 999.421, "u0": 294.182, "v0": 252.932,
-            "doffs": 32.778, "baseline": 0.193001}
+    return {
+        "root": root / "trainingQ",
+        "scene": scene,
+        "raw": raw,
+        "fx": 999.421,
+        "u0": 294.182,
+        "v0": 252.932,
+        "doffs": 32.778,
+        "baseline": 0.193001,
+    }
 
 
 def make_middlebury_2021(root: Path) -> dict:
@@ -226,5 +253,4 @@ def make_middlebury_2021(root: Path) -> dict:
     raw = np.tile(np.linspace(55.0, 160.0, h, dtype=np.float32)[:, None], (1, w))
     raw[:, :3] = np.inf
     write_pfm(scene / "disp0.pfm", raw, little_endian=False)
-    return {"root": scene, "raw": raw, "fx": 1734.04, "u0": -133.21, "v0": 542.27, "doffs": 0.0,
-            "baseline": 0.5295}
+    return {"root": scene, "raw": raw, "fx": 1734.04, "u0": -133.21, "v0": 542.27, "doffs": 0.0, "baseline": 0.5295}

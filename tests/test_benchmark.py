@@ -16,10 +16,28 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
-    args = ["benchmark", "--quick", "--pairs", "40", "--max-epochs", "1", "--batch-size", "8",
-            "--protocols", "driving-episodes", "--methods", "average,mn-cpl-a,geometric",
-            "--results", str(tmp_path / "results"), "--work", str(tmp_path / "work"),
-            "--configs", str(CONFIGS), "--workers", "1"]
+    args = [
+        "benchmark",
+        "--quick",
+        "--pairs",
+        "40",
+        "--max-epochs",
+        "1",
+        "--batch-size",
+        "8",
+        "--protocols",
+        "driving-episodes",
+        "--methods",
+        "average,mn-cpl-a,geometric",
+        "--results",
+        str(tmp_path / "results"),
+        "--work",
+        str(tmp_path / "work"),
+        "--configs",
+        str(CONFIGS),
+        "--workers",
+        "1",
+    ]
     assert main(args) == 0
     results = load_results(tmp_path / "results")
     assert set(results["driving-episodes"]) == {"average", "mn-cpl-a", "geometric"}
@@ -62,8 +80,15 @@ def test_split_gap_table_divides_episodes_by_frames_error():
 
 
 def test_tables_put_the_paper_beside_cvgl_results():
-    metrics = {"nmae": {"fx": 0.1}, "nmae_paper": {"fx": 0.1}, "hfov_acc": {str(t): 0.5 for t in range(6)},
-               "auc": {"1": 0.1, "5": 0.4, "10": 0.6}, "mae": {"fx": 1.0}, "median_ae": {"fx": 0.8}, "n": 10}
+    metrics = {
+        "nmae": {"fx": 0.1},
+        "nmae_paper": {"fx": 0.1},
+        "hfov_acc": {str(t): 0.5 for t in range(6)},
+        "auc": {"1": 0.1, "5": 0.4, "10": 0.6},
+        "mae": {"fx": 1.0},
+        "median_ae": {"fx": 0.8},
+        "n": 10,
+    }
     text = protocol_tables(Path("/nonexistent"), "cvgl-frames", {"mn-cpl-a": metrics})
     assert "paper: mn-cpl-a" in text and "0.005" in text  # the paper's Table 1 MN-CPL-A fx
     assert "| mn-cpl-a | 0.1 | 0.5 | - |" in text  # headline: fx NMAE, HFoV within 5 deg, pitch not estimated

@@ -32,14 +32,28 @@ def make_checkpoint(path: Path, input_size: tuple[int, int] = INPUT_SIZE, seed: 
     torch.manual_seed(seed)
     module = CalibrationModule(TrainConfig(backbone="small", input_size=list(input_size)).to_dict())
     rng = np.random.default_rng(seed)
-    rigs = [StereoRig(fx=rng.uniform(500, 1000), fy=rng.uniform(500, 1000), u0=rng.uniform(300, 340),
-                      v0=rng.uniform(160, 200), baseline=rng.uniform(0.2, 0.6), tx=rng.uniform(1.0, 2.0),
-                      ty=rng.uniform(-0.3, 0.3), tz=rng.uniform(1.2, 1.8), pitch=rng.normal(0, 0.03),
-                      yaw=rng.normal(0, 0.01), roll=rng.normal(0, 0.01)) for _ in range(64)]
+    rigs = [
+        StereoRig(
+            fx=rng.uniform(500, 1000),
+            fy=rng.uniform(500, 1000),
+            u0=rng.uniform(300, 340),
+            v0=rng.uniform(160, 200),
+            baseline=rng.uniform(0.2, 0.6),
+            tx=rng.uniform(1.0, 2.0),
+            ty=rng.uniform(-0.3, 0.3),
+            tz=rng.uniform(1.2, 1.8),
+            pitch=rng.normal(0, 0.03),
+            yaw=rng.normal(0, 0.01),
+            roll=rng.normal(0, 0.01),
+        )
+        for _ in range(64)
+    ]
     targets = torch.stack([target_vector(r, 320.0, 300.0, rng.uniform(5, 40)) for r in rigs])
     module.model.codec.fit(targets, torch.tensor([[640.0, 360.0]]).expand(len(rigs), 2))
-    torch.save({"hyper_parameters": dict(module.hparams), "state_dict": module.state_dict(), "epoch": 0,
-                "global_step": 0}, path)
+    torch.save(
+        {"hyper_parameters": dict(module.hparams), "state_dict": module.state_dict(), "epoch": 0, "global_step": 0},
+        path,
+    )
     return path
 
 
@@ -94,18 +108,22 @@ def test_grayscale_and_rgba_are_converted(cal):
     grey_l, grey_r = left[..., 0], right[..., 0]
     as_rgb_rig = cal.predict(np.repeat(grey_l[..., None], 3, 2), np.repeat(grey_r[..., None], 3, 2))
     assert cal.predict(grey_l, grey_r).to_dict() == pytest.approx(as_rgb_rig.to_dict(), rel=1e-9)
-    assert cal.predict(Image.fromarray(grey_l), Image.fromarray(grey_r)).to_dict() == \
-        pytest.approx(as_rgb_rig.to_dict(), rel=1e-9)
+    assert cal.predict(Image.fromarray(grey_l), Image.fromarray(grey_r)).to_dict() == pytest.approx(
+        as_rgb_rig.to_dict(), rel=1e-9
+    )
     alpha = np.full(left.shape[:2] + (1,), 7, np.uint8)
     rgba = cal.predict(np.concatenate([left, alpha], 2), np.concatenate([right, alpha], 2))
     assert rgba.to_dict() == pytest.approx(cal.predict(left, right).to_dict(), rel=1e-9)
 
 
-@pytest.mark.parametrize("bad, message", [
-    (np.zeros((40, 50, 2), np.uint8), "not an image"),
-    (np.full((40, 50, 3), 300.0), "uint8 or float in"),
-    ([[1, 2]], "expected a file path"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (np.zeros((40, 50, 2), np.uint8), "not an image"),
+        (np.full((40, 50, 3), 300.0), "uint8 or float in"),
+        ([[1, 2]], "expected a file path"),
+    ],
+)
 def test_unusable_arrays_are_errors(bad, message):
     with pytest.raises(StereocalibError, match=message):
         as_rgb(bad, "left image")
@@ -127,8 +145,9 @@ def test_outputs_are_in_the_callers_pixels(tiny_checkpoint):
     x0, y0, w, h = plain.crop_box((150, 100))
     assert (x0, y0, w, h) == (0, 12, 150, 75)
     rig = plain.predict(left, right)
-    net = [resize(torch.tensor(x[y0:y0 + h]).permute(2, 0, 1).float() / 255.0, INPUT_SIZE)[None]
-           for x in (left, right)]
+    net = [
+        resize(torch.tensor(x[y0 : y0 + h]).permute(2, 0, 1).float() / 255.0, INPUT_SIZE)[None] for x in (left, right)
+    ]
     with torch.no_grad():
         z = plain.model(*net)[0]
     codec = plain.model.codec
@@ -152,8 +171,9 @@ def test_mirror_averaging_is_mirror_equivariant(cal):
     mirrored = cal.predict(right[:, ::-1].copy(), left[:, ::-1].copy())
     back = mirror_rig(mirrored, 96)
     assert back.to_dict() == pytest.approx(rig.to_dict(), rel=1e-5, abs=1e-6)
-    assert mirrored.extra["uncertainty_parts"]["mirror"]["fx"] == \
-        pytest.approx(rig.extra["uncertainty_parts"]["mirror"]["fx"], rel=1e-4, abs=1e-6)
+    assert mirrored.extra["uncertainty_parts"]["mirror"]["fx"] == pytest.approx(
+        rig.extra["uncertainty_parts"]["mirror"]["fx"], rel=1e-4, abs=1e-6
+    )
     assert rig.extra["uncertainty_parts"]["mirror"]["u0"] > 0  # a random network is not mirror-symmetric
 
 
@@ -191,12 +211,12 @@ def test_measure_gives_gaussian_sigma_and_within_drive_correlation():
 
 def test_fuse_frames_formula():
     # Independent errors (rho 0), consistent frames: the inverse-variance sigma.
-    values, sigma = fuse_frames([{"fx": 10.0}, {"fx": 10.0}], [{"fx": 0.5}, {"fx": 0.5}], [{"fx": 0.5}] * 2,
-                                {"fx": 0.0})
+    values, sigma = fuse_frames(
+        [{"fx": 10.0}, {"fx": 10.0}], [{"fx": 0.5}, {"fx": 0.5}], [{"fx": 0.5}] * 2, {"fx": 0.0}
+    )
     assert values["fx"] == 10.0 and sigma["fx"] == pytest.approx(0.5 / math.sqrt(2))
     # Frames disagreeing more than their sigmas say: widened to the scatter of the mean (Birge ratio).
-    values, sigma = fuse_frames([{"fx": 0.0}, {"fx": 2.0}], [{"fx": 0.5}, {"fx": 0.5}], [{"fx": 0.5}] * 2,
-                                {"fx": 0.0})
+    values, sigma = fuse_frames([{"fx": 0.0}, {"fx": 2.0}], [{"fx": 0.5}, {"fx": 0.5}], [{"fx": 0.5}] * 2, {"fx": 0.0})
     assert values["fx"] == pytest.approx(1.0) and sigma["fx"] == pytest.approx(1.0)
     # Fully correlated validation errors (0.4) do not average away; the independent rest (0.3) does.
     _, sigma = fuse_frames([{"fx": 10.0}] * 4, [{"fx": 0.5}] * 4, [{"fx": 0.4}] * 4, {})
@@ -212,8 +232,7 @@ def test_predict_sequence_fuses_and_skips_bad_frames(cal, tmp_path):
     broken.write_bytes(b"\x89PNG not really")
     other_l, other_r = street_pair(120, 50, seed=2)
     errors = []
-    pairs = [("a", left, right), ("b", broken, broken), ("c", left, right), ("d", other_l, other_r),
-             ("e", left, right)]
+    pairs = [("a", left, right), ("b", broken, broken), ("c", left, right), ("d", other_l, other_r), ("e", left, right)]
     fused, frames = cal.predict_sequence(pairs, progress=False, on_error=lambda n, m: errors.append(n))
     assert [f.name for f in frames] == ["a", "b", "c", "d", "e"]
     assert errors == ["b", "d"] and frames[1].rig is None and "broken.png" in frames[1].error

@@ -21,9 +21,17 @@ CITYSCAPES = {
 
 rigs = st.builds(
     StereoRig,
-    fx=st.floats(50, 3000), fy=st.floats(50, 3000), u0=st.floats(0, 2000), v0=st.floats(0, 1000),
-    baseline=st.floats(0.05, 2.0), tx=st.floats(-3, 3), ty=st.floats(-1, 1), tz=st.floats(0.5, 3),
-    pitch=st.floats(-0.5, 0.5), yaw=st.floats(-0.3, 0.3), roll=st.floats(-0.2, 0.2),
+    fx=st.floats(50, 3000),
+    fy=st.floats(50, 3000),
+    u0=st.floats(0, 2000),
+    v0=st.floats(0, 1000),
+    baseline=st.floats(0.05, 2.0),
+    tx=st.floats(-3, 3),
+    ty=st.floats(-1, 1),
+    tz=st.floats(0.5, 3),
+    pitch=st.floats(-0.5, 0.5),
+    yaw=st.floats(-0.3, 0.3),
+    roll=st.floats(-0.2, 0.2),
 )
 
 
@@ -69,8 +77,9 @@ def test_paper_equations_term_by_term():
     np.testing.assert_allclose(rig.pixel_to_camera(u, v, d), (x_cam, y_cam, z_cam), rtol=1e-15)
     np.testing.assert_allclose(rig.pixel_to_vehicle(u, v, d), (X, Y, Z), rtol=1e-14)
     t = {k: torch.tensor(val, dtype=torch.float64) for k, val in rig.to_dict().items()}
-    cam = geometry.pixel_to_camera(*(torch.tensor(x, dtype=torch.float64) for x in (u, v, d)),
-                                   t["fx"], t["fy"], t["u0"], t["v0"], t["baseline"])
+    cam = geometry.pixel_to_camera(
+        *(torch.tensor(x, dtype=torch.float64) for x in (u, v, d)), t["fx"], t["fy"], t["u0"], t["v0"], t["baseline"]
+    )
     np.testing.assert_allclose([c.item() for c in cam], (x_cam, y_cam, z_cam), rtol=1e-15)
 
 
@@ -166,9 +175,22 @@ def test_gradcheck_back_projection():
     def rand(lo, hi):
         return (lo + (hi - lo) * torch.rand(shape, generator=g, dtype=torch.float64)).requires_grad_()
 
-    inputs = (rand(0, 200), rand(0, 100), rand(2, 50), rand(80, 300), rand(80, 300), rand(80, 120),
-              rand(40, 60), rand(0.1, 0.8), rand(0, 2), rand(-0.5, 0.5), rand(1, 2), rand(-0.2, 0.2),
-              rand(-0.1, 0.1), rand(-0.05, 0.05))
+    inputs = (
+        rand(0, 200),
+        rand(0, 100),
+        rand(2, 50),
+        rand(80, 300),
+        rand(80, 300),
+        rand(80, 120),
+        rand(40, 60),
+        rand(0.1, 0.8),
+        rand(0, 2),
+        rand(-0.5, 0.5),
+        rand(1, 2),
+        rand(-0.2, 0.2),
+        rand(-0.1, 0.1),
+        rand(-0.05, 0.05),
+    )
     assert torch.autograd.gradcheck(lambda *a: geometry.pixel_to_vehicle(*a), inputs)
 
 
@@ -177,10 +199,19 @@ def test_batch_shapes_and_float32():
     u = torch.rand(B, N) * 200
     v = torch.rand(B, N) * 100
     d = torch.rand(B, N) * 20 + 1
-    params = dict(fx=torch.full((B, 1), 150.0), fy=torch.full((B, 1), 150.0), u0=torch.full((B, 1), 100.0),
-                  v0=torch.full((B, 1), 50.0), baseline=torch.full((B, 1), 0.5), tx=torch.zeros(B, 1),
-                  ty=torch.zeros(B, 1), tz=torch.full((B, 1), 1.5), pitch=torch.full((B, 1), 0.05),
-                  yaw=torch.zeros(B, 1), roll=torch.full((B, 1), 0.01))
+    params = dict(
+        fx=torch.full((B, 1), 150.0),
+        fy=torch.full((B, 1), 150.0),
+        u0=torch.full((B, 1), 100.0),
+        v0=torch.full((B, 1), 50.0),
+        baseline=torch.full((B, 1), 0.5),
+        tx=torch.zeros(B, 1),
+        ty=torch.zeros(B, 1),
+        tz=torch.full((B, 1), 1.5),
+        pitch=torch.full((B, 1), 0.05),
+        yaw=torch.zeros(B, 1),
+        roll=torch.full((B, 1), 0.01),
+    )
     X, Y, Z = geometry.pixel_to_vehicle(u, v, d, **params)
     assert X.shape == (B, N) and X.dtype == torch.float32
     u2, v2, d2 = geometry.vehicle_to_pixel(X, Y, Z, **params)
@@ -189,8 +220,7 @@ def test_batch_shapes_and_float32():
 
 
 def test_disparity_to_points_masks_invalid():
-    rig = StereoRig(fx=100, fy=100, u0=31.5, v0=15.5, baseline=0.4, tx=1.0, ty=0.0, tz=1.5, pitch=0.02, yaw=0,
-                    roll=0)
+    rig = StereoRig(fx=100, fy=100, u0=31.5, v0=15.5, baseline=0.4, tx=1.0, ty=0.0, tz=1.5, pitch=0.02, yaw=0, roll=0)
     disp = torch.full((2, 16, 32), 8.0, dtype=torch.float64)
     disp[0, 0, 0] = 0.0
     disp[1, 3, 4] = float("nan")

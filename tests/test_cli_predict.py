@@ -24,8 +24,13 @@ MOTORCYCLE_FX = 994.978  # px at 741 px width (skimage.data.stereo_motorcycle do
 
 
 def run_cli(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "stereocalib", "predict", *map(str, args)], capture_output=True,
-                          text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    return subprocess.run(
+        [sys.executable, "-m", "stereocalib", "predict", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess, *words: str) -> None:
@@ -46,11 +51,16 @@ def save(path: Path, array: np.ndarray) -> Path:
 def files(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("cli")
     left, right = street_pair(96, 48)
-    f = {"ckpt": make_checkpoint(root / "tiny.ckpt"), "left": save(root / "left.png", left),
-         "right": save(root / "right.png", right), "wide": save(root / "wide.png", street_pair(97, 48)[0]),
-         "small": save(root / "small.png", left[:20, :20]), "text": root / "notes.png",
-         "grey": save(root / "grey.png", left[..., 0]),
-         "rgba": save(root / "rgba.png", np.concatenate([right, np.full((48, 96, 1), 200, np.uint8)], 2))}
+    f = {
+        "ckpt": make_checkpoint(root / "tiny.ckpt"),
+        "left": save(root / "left.png", left),
+        "right": save(root / "right.png", right),
+        "wide": save(root / "wide.png", street_pair(97, 48)[0]),
+        "small": save(root / "small.png", left[:20, :20]),
+        "text": root / "notes.png",
+        "grey": save(root / "grey.png", left[..., 0]),
+        "rgba": save(root / "rgba.png", np.concatenate([right, np.full((48, 96, 1), 200, np.uint8)], 2)),
+    }
     f["text"].write_text("this is not an image")
     (root / "empty").mkdir()
     for side, image in (("L", left), ("R", right)):
@@ -66,16 +76,19 @@ def files(tmp_path_factory) -> dict[str, Path]:
     return f
 
 
-@pytest.mark.parametrize("case, words", [
-    ("missing", ["nothere.png", "no such file"]),
-    ("not_image", ["notes.png", "not an image"]),
-    ("size_mismatch", ["differ in size"]),
-    ("too_small", ["too small"]),
-    ("empty_folder", ["no image files"]),
-    ("unmatched", ["unmatched names", "000009.png"]),
-    ("mixed_modes", ["not both"]),
-    ("per_frame_single", ["--per-frame needs sequence mode"]),
-])
+@pytest.mark.parametrize(
+    "case, words",
+    [
+        ("missing", ["nothere.png", "no such file"]),
+        ("not_image", ["notes.png", "not an image"]),
+        ("size_mismatch", ["differ in size"]),
+        ("too_small", ["too small"]),
+        ("empty_folder", ["no image files"]),
+        ("unmatched", ["unmatched names", "000009.png"]),
+        ("mixed_modes", ["not both"]),
+        ("per_frame_single", ["--per-frame needs sequence mode"]),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(files, case, words):
     root, ckpt = files["root"], files["ckpt"]
     args = {
@@ -98,8 +111,10 @@ def test_unreadable_model_is_one_line_exit_2(files):
 def test_no_shipped_model_is_one_line_exit_2(files, monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(calibrator_module, "SHIPPED_DIR", tmp_path)
     assert main(["predict", str(files["left"]), str(files["right"])]) == 2
-    assert capsys.readouterr().err.strip() == "stereocalib predict: error: no shipped model in this install; " \
-                                              "pass --model CKPT"
+    assert (
+        capsys.readouterr().err.strip() == "stereocalib predict: error: no shipped model in this install; "
+        "pass --model CKPT"
+    )
 
 
 def test_json_output_structure_with_grey_and_rgba_inputs(files):
@@ -119,8 +134,22 @@ def test_json_output_structure_with_grey_and_rgba_inputs(files):
 @pytest.mark.parametrize("format", FORMATS)
 def test_each_format_writes_a_file_that_reads_back(files, tmp_path, format, capsys):
     path = tmp_path / f"calib.{format}"
-    assert main(["predict", str(files["left"]), str(files["right"]), "--model", str(files["ckpt"]),
-                 "--format", format, "--out", str(path)]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(files["left"]),
+                str(files["right"]),
+                "--model",
+                str(files["ckpt"]),
+                "--format",
+                format,
+                "--out",
+                str(path),
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     printed = json.loads(captured.out)
     assert f"wrote {path}" in captured.err and "fx" in captured.err and "deg" in captured.err
@@ -136,8 +165,21 @@ def test_each_format_writes_a_file_that_reads_back(files, tmp_path, format, caps
 
 
 def test_format_without_out_prints_that_format(files, capsys):
-    assert main(["predict", str(files["left"]), str(files["right"]), "--model", str(files["ckpt"]),
-                 "--format", "kitti", "--json"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(files["left"]),
+                str(files["right"]),
+                "--model",
+                str(files["ckpt"]),
+                "--format",
+                "kitti",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert out.startswith("P0:") or "P2:" in out
 
@@ -145,8 +187,7 @@ def test_format_without_out_prints_that_format(files, capsys):
 def test_sequence_skips_a_bad_frame_and_writes_per_frame_csv(files):
     root = files["root"]
     csv_path = root / "frames.csv"
-    r = run_cli("--left-dir", root / "L", "--right-dir", root / "R", "--model", files["ckpt"],
-                "--per-frame", csv_path)
+    r = run_cli("--left-dir", root / "L", "--right-dir", root / "R", "--model", files["ckpt"], "--per-frame", csv_path)
     assert r.returncode == 0, r.stderr
     assert "skipped frame 000003" in r.stderr and "Traceback" not in r.stderr
     out = json.loads(r.stdout)
@@ -162,8 +203,21 @@ def test_sequence_of_only_bad_frames_is_an_error(files, tmp_path, capsys):
     for side in ("a", "b"):
         (tmp_path / side).mkdir()
         (tmp_path / side / "1.png").write_text("no")
-    assert main(["predict", "--left-dir", str(tmp_path / "a"), "--right-dir", str(tmp_path / "b"),
-                 "--model", str(files["ckpt"]), "--json"]) == 2
+    assert (
+        main(
+            [
+                "predict",
+                "--left-dir",
+                str(tmp_path / "a"),
+                "--right-dir",
+                str(tmp_path / "b"),
+                "--model",
+                str(files["ckpt"]),
+                "--json",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "none of the 1 frames" in err and len(err.strip().splitlines()) == 2  # skip report + the error
 
@@ -175,8 +229,10 @@ def test_motorcycle_pair_in_its_own_pixels_and_half_resolution_halves_fx(files, 
 
     left, right, _ = stereo_motorcycle()
     full = [save(tmp_path / f"{s}.png", a) for s, a in (("l", left), ("r", right))]
-    half = [save(tmp_path / f"{s}_half.png", np.asarray(Image.fromarray(a).resize((370, 250), Image.LANCZOS)))
-            for s, a in (("l", left), ("r", right))]
+    half = [
+        save(tmp_path / f"{s}_half.png", np.asarray(Image.fromarray(a).resize((370, 250), Image.LANCZOS)))
+        for s, a in (("l", left), ("r", right))
+    ]
     a = run_cli(*full, "--model", files["ckpt"], "--json")
     b = run_cli(*half, "--model", files["ckpt"], "--json")
     assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr

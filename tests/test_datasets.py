@@ -70,8 +70,16 @@ NO_POSE = {k: math.nan for k in ("tx", "ty", "tz", "pitch", "yaw", "roll")}
 
 # --- open() --------------------------------------------------------------------------------------------------
 def test_kinds_are_the_published_list():
-    assert datasets.KINDS == ("synthetic", "cvgl", "cityscapes", "tsinghua-daimler", "kitti-raw", "kitti-2015",
-                              "kitti-odometry", "middlebury")
+    assert datasets.KINDS == (
+        "synthetic",
+        "cvgl",
+        "cityscapes",
+        "tsinghua-daimler",
+        "kitti-raw",
+        "kitti-2015",
+        "kitti-odometry",
+        "middlebury",
+    )
 
 
 def test_unknown_kind_and_option_are_one_line_errors(tmp_path):
@@ -106,8 +114,20 @@ def test_cvgl_maps_labels_as_the_paper(tmp_path):
     for key, p in fx["episodes"].items():
         rig = by_episode[key]
         f = 112 / (2 * math.tan(math.radians(p["fov"]) / 2))
-        assert_rig(rig, fx=f, fy=f, u0=56.0, v0=56.0, baseline=p["x"], tx=p["x"], ty=p["y"], tz=p["z"],
-                   pitch=math.radians(p["pitch"]), yaw=math.radians(p["yaw"]), roll=math.radians(p["roll"]))
+        assert_rig(
+            rig,
+            fx=f,
+            fy=f,
+            u0=56.0,
+            v0=56.0,
+            baseline=p["x"],
+            tx=p["x"],
+            ty=p["y"],
+            tz=p["z"],
+            pitch=math.radians(p["pitch"]),
+            yaw=math.radians(p["yaw"]),
+            roll=math.radians(p["roll"]),
+        )
     # The paper's dataset table: fx from 15.005 (fov 150) to 120.092 (fov 50) on 112-px images.
     assert by_episode[("Town1", "episode_000")].fx == pytest.approx(15.005, abs=1e-3)
     assert by_episode[("Town1", "episode_001")].fx == pytest.approx(120.092, abs=1e-3)
@@ -142,14 +162,31 @@ def test_cityscapes_rig_disparity_and_meta(tmp_path):
     s = ds[0]
     assert_images(s, 16, 32)
     e, i = CITYSCAPES_CAMERA["extrinsic"], CITYSCAPES_CAMERA["intrinsic"]
-    assert_rig(s["rig"], fx=i["fx"], fy=i["fy"], u0=i["u0"], v0=i["v0"], baseline=e["baseline"], tx=e["x"],
-               ty=e["y"], tz=e["z"], pitch=e["pitch"], yaw=e["yaw"], roll=e["roll"])
+    assert_rig(
+        s["rig"],
+        fx=i["fx"],
+        fy=i["fy"],
+        u0=i["u0"],
+        v0=i["v0"],
+        baseline=e["baseline"],
+        tx=e["x"],
+        ty=e["y"],
+        tz=e["z"],
+        pitch=e["pitch"],
+        yaw=e["yaw"],
+        roll=e["roll"],
+    )
     d = s["disparity"].numpy()
     np.testing.assert_array_equal(np.isnan(d), np.isnan(fx["disparity"]))
     np.testing.assert_allclose(d[~np.isnan(d)], fx["disparity"][~np.isnan(d)], rtol=0, atol=1e-6)
     m = s["meta"]
     assert (m["id"], m["city"], m["sequence"], m["frame"], m["split"]) == (
-        "train/aachen/aachen_000000_000019", "aachen", "000000", "000019", "train")
+        "train/aachen/aachen_000000_000019",
+        "aachen",
+        "000000",
+        "000019",
+        "train",
+    )
     assert m["left"].endswith("leftImg8bit/train/aachen/aachen_000000_000019_leftImg8bit.png")
     assert m["calib"].endswith("camera/train/aachen/aachen_000000_000019_camera.json")
     # The reference pixel has a valid disparity and the target carries it.
@@ -213,14 +250,29 @@ def test_tsinghua_daimler_rig_and_synthesised_right(tmp_path):
     s = ds[1]
     assert_images(s, 16, 32)
     e, i = TDCB_CAMERA["extrinsic"], TDCB_CAMERA["intrinsic"]
-    assert_rig(s["rig"], fx=i["fx"], fy=i["fy"], u0=i["u0"], v0=i["v0"], baseline=e["baseline"], tx=e["x"],
-               ty=e["y"], tz=e["z"], pitch=e["pitch"], yaw=math.nan, roll=math.nan)
+    assert_rig(
+        s["rig"],
+        fx=i["fx"],
+        fy=i["fy"],
+        u0=i["u0"],
+        v0=i["v0"],
+        baseline=e["baseline"],
+        tx=e["x"],
+        ty=e["y"],
+        tz=e["z"],
+        pitch=e["pitch"],
+        yaw=math.nan,
+        roll=math.nan,
+    )
     expected, _ = synthesize_right(s["left"], s["disparity"])
     torch.testing.assert_close(s["right"], expected)
     d = s["disparity"].numpy()
     np.testing.assert_allclose(d[~np.isnan(d)], fx["disparity"][~np.isnan(fx["disparity"])], atol=1e-6)
     assert (s["meta"]["city"], s["meta"]["sequence"], s["meta"]["frame"]) == (
-        "tsinghuaDaimlerDataset", "2015-03-24_041424", "000028661")
+        "tsinghuaDaimlerDataset",
+        "2015-03-24_041424",
+        "000028661",
+    )
     one_line_error(lambda: datasets.open("tsinghua-daimler", tmp_path, split="val"), "'val'", "valid")
     one_line_error(lambda: datasets.open("tsinghua-daimler", tmp_path, synth_right=False), "no right image")
 
@@ -399,8 +451,19 @@ def test_middlebury_motorcycle_from_scikit_image():
 # --- the reference pixel -------------------------------------------------------------------------------------
 def test_reference_pixel_lies_on_the_ground():
     e, i = CITYSCAPES_CAMERA["extrinsic"], CITYSCAPES_CAMERA["intrinsic"]
-    rig = StereoRig(fx=i["fx"], fy=i["fy"], u0=i["u0"], v0=i["v0"], baseline=e["baseline"], tx=e["x"], ty=e["y"],
-                    tz=e["z"], pitch=e["pitch"], yaw=e["yaw"], roll=e["roll"]).resized((2048, 1024), (128, 64))
+    rig = StereoRig(
+        fx=i["fx"],
+        fy=i["fy"],
+        u0=i["u0"],
+        v0=i["v0"],
+        baseline=e["baseline"],
+        tx=e["x"],
+        ty=e["y"],
+        tz=e["z"],
+        pitch=e["pitch"],
+        yaw=e["yaw"],
+        roll=e["roll"],
+    ).resized((2048, 1024), (128, 64))
     v, u = np.mgrid[0:64, 0:128].astype(float)
     # Disparity of the ground plane Z = 0 along each pixel's ray, then a wall where the search starts.
     ray = np.stack([np.ones_like(u), -(u - rig.u0) / rig.fx, (rig.v0 - v) / rig.fy], axis=-1) @ rig.rotation().T

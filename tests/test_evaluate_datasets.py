@@ -34,8 +34,23 @@ def test_evaluate_real_layout(kind, tmp_path, checkpoint, capsys):
     CASES[kind](root)
     n = len(datasets.open(kind, root))
     out = tmp_path / "out"
-    assert main(["evaluate", "--checkpoint", str(checkpoint), "--dataset", kind, "--root", str(root),
-                 "--out", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(checkpoint),
+                "--dataset",
+                kind,
+                "--root",
+                str(root),
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    ), capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n"] == n > 0 and metrics["dataset"] == f"{kind}:{root}" and metrics["split"] == "all"
     assert metrics["nmae"]["fx"] is not None and metrics["n_valid"]["fx"] == n
@@ -45,8 +60,9 @@ def test_evaluate_real_layout(kind, tmp_path, checkpoint, capsys):
 
 
 def test_evaluate_arguments_are_checked(tmp_path, checkpoint, capsys):
-    assert main(["evaluate", "--checkpoint", str(checkpoint), "--dataset", "kitti-odometry", "--out",
-                 str(tmp_path)]) == 2
+    assert (
+        main(["evaluate", "--checkpoint", str(checkpoint), "--dataset", "kitti-odometry", "--out", str(tmp_path)]) == 2
+    )
     assert "--root" in capsys.readouterr().err
     assert main(["evaluate", "--out", str(tmp_path), "--data", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
@@ -64,7 +80,23 @@ def test_synthetic_towns_and_synth_right(tmp_path, checkpoint):
     rendered = SyntheticDataset(root, split="test")[0]
     assert warped["meta"]["synth_right"] and not (warped["right"] == rendered["right"]).all()
     out = tmp_path / "out"
-    assert main(["evaluate", "--checkpoint", str(checkpoint), "--data", str(root), "--towns", "2", "--synth-right",
-                 "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(checkpoint),
+                "--data",
+                str(root),
+                "--towns",
+                "2",
+                "--synth-right",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n"] == len(towns) and metrics["towns"] == [2] and metrics["synth_right"] is True

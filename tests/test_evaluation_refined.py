@@ -56,8 +56,19 @@ def _errors(predictions: pd.DataFrame, name: str) -> np.ndarray:
 
 
 def test_ground_disparity_matches_projection_of_ground_points():
-    rig = StereoRig(fx=180.0, fy=175.0, u0=81.0, v0=38.0, baseline=0.4, tx=1.0, ty=0.2, tz=1.6,
-                    pitch=4 * DEG, yaw=2 * DEG, roll=-1.5 * DEG)
+    rig = StereoRig(
+        fx=180.0,
+        fy=175.0,
+        u0=81.0,
+        v0=38.0,
+        baseline=0.4,
+        tx=1.0,
+        ty=0.2,
+        tz=1.6,
+        pitch=4 * DEG,
+        yaw=2 * DEG,
+        roll=-1.5 * DEG,
+    )
     X, Y = np.array([5.0, 12.0, 30.0]), np.array([-2.0, 0.5, 3.0])
     u, v, d = rig.vehicle_to_pixel(X, Y, np.zeros(3))
     assert [ground_disparity(rig, a, b) for a, b in zip(u, v)] == pytest.approx(d, rel=1e-9)
@@ -125,7 +136,10 @@ def test_textureless_pair_falls_back_and_is_counted(dataset, tmp_path):
     assert not row["ground_reliable"] and "too few valid disparities" in row["fallback_reason"]
     fallback = pose_fallback(root)
     assert (row["pred_pitch"], row["pred_roll"], row["pred_tz"]) == (
-        fallback["pitch"], fallback["roll"], fallback["tz"])
+        fallback["pitch"],
+        fallback["roll"],
+        fallback["tz"],
+    )
     assert row["disparity_source"] == "ground-plane" and math.isfinite(row["pred_disparity"])
     assert all(metrics["mae"][p] is not None for p in ("pitch", "tz", "disparity", "Z"))
 
@@ -155,8 +169,7 @@ def test_hybrid_fuses_network_prior_with_geometry(dataset):
     samples = SyntheticDataset(dataset)
     truth = {int(as_uint8(s["left"]).sum()): s["rig"] for s in samples}
     calibrator = _ShiftedCalibrator(truth)
-    metrics, predictions = evaluate_refined(dataset, "hybrid", network_prior(calibrator), split=None,
-                                            progress=False)
+    metrics, predictions = evaluate_refined(dataset, "hybrid", network_prior(calibrator), split=None, progress=False)
     assert len(calibrator.calls) == 24 and metrics["given"] == [] and metrics["not_estimated"] == []
     assert all(metrics["mae"][p] is not None for p in OUTPUTS)
     assert metrics["mae"]["fx"] == 0.0 and metrics["hfov_acc"]["0"] == 1.0
@@ -201,8 +214,21 @@ def test_evaluate_options_and_run(dataset, tmp_path, capsys, with_method):
     parser = _evaluate_parser(with_method)
     args = parser.parse_args(["--data", str(dataset), "--out", str(tmp_path / "o"), "--method", "mn-cpl-a"])
     assert run_refined(args) is None and not (tmp_path / "o").exists()  # not one of ours
-    args = parser.parse_args(["--method", "geometric", "--data", str(dataset), "--split", "all", "--out",
-                              str(tmp_path / "o"), "--limit", "3", "--synth-right"])
+    args = parser.parse_args(
+        [
+            "--method",
+            "geometric",
+            "--data",
+            str(dataset),
+            "--split",
+            "all",
+            "--out",
+            str(tmp_path / "o"),
+            "--limit",
+            "3",
+            "--synth-right",
+        ]
+    )
     assert run_refined(args) == 0
     data = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert (data["method"], data["split"], data["n"], data["synth_right"]) == ("geometric", "all", 3, True)
@@ -232,8 +258,13 @@ def average_checkpoint(dataset, tmp_path_factory):
             head.mlp[-1].weight.zero_()
             head.mlp[-1].bias.zero_()
     path = tmp_path_factory.mktemp("ckpt") / "average.ckpt"
-    torch.save({"hyper_parameters": {"config": config.to_dict()},
-                "state_dict": {"model." + k: v for k, v in model.state_dict().items()}}, path)
+    torch.save(
+        {
+            "hyper_parameters": {"config": config.to_dict()},
+            "state_dict": {"model." + k: v for k, v in model.state_dict().items()},
+        },
+        path,
+    )
     return path
 
 
@@ -275,14 +306,15 @@ def test_refine_adds_prior_intrinsic_uncertainty_to_the_ground_fit(dataset):
     sample = SyntheticDataset(dataset)[0]
     rig = sample["rig"]
     plain = refine(sample["left"], sample["right"], rig, {"pitch": 0.1, "tz": 1.0})
-    uncertain = refine(sample["left"], sample["right"], rig, {"pitch": 0.1, "tz": 1.0, "v0": 2.0,
-                                                              "baseline": 0.1 * rig.baseline})
+    uncertain = refine(
+        sample["left"], sample["right"], rig, {"pitch": 0.1, "tz": 1.0, "v0": 2.0, "baseline": 0.1 * rig.baseline}
+    )
     g = plain.diagnostics["ground"]
     p, tz = g["pitch"], g["tz"]
     added_pitch = math.cos(p) ** 2 * 2.0 / rig.fy
 
     def fused(prior_sigma: float, geometric_sigma: float) -> float:
-        return (prior_sigma ** -2 + geometric_sigma ** -2) ** -0.5
+        return (prior_sigma**-2 + geometric_sigma**-2) ** -0.5
 
     assert plain.sigma["tz"] == pytest.approx(fused(1.0, g["sigma"]["tz"]), rel=1e-9)
     # With an uncertain baseline, height and baseline are re-estimated jointly from their ratio (fuse_scale).
@@ -291,5 +323,4 @@ def test_refine_adds_prior_intrinsic_uncertainty_to_the_ground_fit(dataset):
     scale = fuse_scale(tz, g["sigma"]["tz"], rig, {"tz": 1.0, "baseline": 0.1 * rig.baseline})
     assert uncertain.sigma["tz"] == pytest.approx(scale["sigma_tz"], rel=1e-9)
     assert uncertain.rig.baseline == pytest.approx(scale["baseline"], rel=1e-9)
-    assert uncertain.sigma["pitch"] == pytest.approx(fused(0.1, math.hypot(g["sigma"]["pitch"], added_pitch)),
-                                                     rel=1e-9)
+    assert uncertain.sigma["pitch"] == pytest.approx(fused(0.1, math.hypot(g["sigma"]["pitch"], added_pitch)), rel=1e-9)

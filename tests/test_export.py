@@ -50,8 +50,10 @@ def test_onnx_matches_pytorch_and_its_documented_decoding(tiny, tmp_path):
     # Decode ONNX's raw output by the metadata alone and compare with the Calibrator at the image's own size.
     left, right = street_pair(200, 90, seed=4)
     x0, y0, w, h = cal.crop_box((200, 90))  # the centred 2:1 window the network sees: 180x90 at x0 = 10
-    net = [resize(torch.tensor(x[y0:y0 + h, x0:x0 + w]).permute(2, 0, 1).float() / 255.0, (64, 32))[None].numpy()
-           for x in (left, right)]
+    net = [
+        resize(torch.tensor(x[y0 : y0 + h, x0 : x0 + w]).permute(2, 0, 1).float() / 255.0, (64, 32))[None].numpy()
+        for x in (left, right)
+    ]
     z = ort.InferenceSession(str(path)).run(["z"], {"left": net[0], "right": net[1]})[0][0]
     q = {n: z[i] * meta["std"][i] + meta["mean"][i] for i, n in enumerate(meta["outputs"])}
     rig = cal.predict(left, right)
@@ -62,8 +64,13 @@ def test_onnx_matches_pytorch_and_its_documented_decoding(tiny, tmp_path):
 
 def test_cli_export_onnx(tiny, tmp_path):
     out = tmp_path / "m.onnx"
-    r = subprocess.run([sys.executable, "-m", "stereocalib", "export", "--checkpoint", str(tiny), "--onnx", str(out)],
-                       capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    r = subprocess.run(
+        [sys.executable, "-m", "stereocalib", "export", "--checkpoint", str(tiny), "--onnx", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert r.returncode == 0, r.stderr
     assert out.is_file() and "ONNX Runtime matches PyTorch" in r.stderr
 

@@ -20,10 +20,19 @@ SCALE = torch.tensor([5.0, 2.0, 1.0], dtype=torch.float64)
 
 def random_rig(rng: np.random.Generator) -> StereoRig:
     fx = rng.uniform(40, 80)
-    return StereoRig(fx=fx, fy=fx * rng.uniform(0.97, 1.03), u0=rng.uniform(28, 36), v0=rng.uniform(13, 19),
-                     baseline=rng.uniform(0.2, 0.6), tx=rng.uniform(1, 2), ty=rng.uniform(-0.3, 0.3),
-                     tz=rng.uniform(1.1, 1.8), pitch=rng.uniform(-0.05, 0.1), yaw=rng.uniform(-0.05, 0.05),
-                     roll=rng.uniform(-0.05, 0.05))
+    return StereoRig(
+        fx=fx,
+        fy=fx * rng.uniform(0.97, 1.03),
+        u0=rng.uniform(28, 36),
+        v0=rng.uniform(13, 19),
+        baseline=rng.uniform(0.2, 0.6),
+        tx=rng.uniform(1, 2),
+        ty=rng.uniform(-0.3, 0.3),
+        tz=rng.uniform(1.1, 1.8),
+        pitch=rng.uniform(-0.05, 0.1),
+        yaw=rng.uniform(-0.05, 0.05),
+        roll=rng.uniform(-0.05, 0.05),
+    )
 
 
 def batch_of(n: int = 6, seed: int = 0, with_points: int = 0) -> dict:
@@ -32,8 +41,17 @@ def batch_of(n: int = 6, seed: int = 0, with_points: int = 0) -> dict:
     for _ in range(n):
         disparity = rng.uniform(1.0, 8.0, (H, W)).astype(np.float32)
         u, v = float(rng.integers(W)), float(rng.integers(H))
-        samples.append(make_sample(torch.rand(3, H, W), torch.rand(3, H, W), random_rig(rng), disparity,
-                                   u_ref=u, v_ref=v, d_ref=float(disparity[int(v), int(u)])))
+        samples.append(
+            make_sample(
+                torch.rand(3, H, W),
+                torch.rand(3, H, W),
+                random_rig(rng),
+                disparity,
+                u_ref=u,
+                v_ref=v,
+                d_ref=float(disparity[int(v), int(u)]),
+            )
+        )
     batch = collate(samples)
     batch["size"] = torch.tensor([[float(W), float(H)]] * n)
     if with_points:
@@ -105,8 +123,7 @@ def test_gradcheck_of_the_cpl_layers():
     assert torch.autograd.gradcheck(lambda p: cpl_terms(p, OUTPUTS, target, ref, SCALE, points), (pred,))
     params = truth_of(batch, [n for n in OUTPUTS if n not in POINT])[:, None, :].clone().requires_grad_()
     uvd = points.clone().requires_grad_()
-    assert torch.autograd.gradcheck(
-        lambda p, x: back_project(p, x[..., 0], x[..., 1], x[..., 2], 1e-3), (params, uvd))
+    assert torch.autograd.gradcheck(lambda p, x: back_project(p, x[..., 0], x[..., 1], x[..., 2], 1e-3), (params, uvd))
 
 
 def test_back_project_matches_the_stereo_rig():
@@ -127,7 +144,8 @@ def test_disparity_towards_zero_gives_finite_losses_and_gradients():
         pred.requires_grad_()
         for kind in ("cpl-u", "cpl-a"):
             total, terms = CalibrationLoss(kind, OUTPUTS, min_disparity=0.01)(
-                torch.zeros(4, 15), torch.zeros(4, 15), pred, batch, SCALE)
+                torch.zeros(4, 15), torch.zeros(4, 15), pred, batch, SCALE
+            )
             total.backward()
             assert torch.isfinite(terms).all() and torch.isfinite(pred.grad).all()
             pred.grad = None

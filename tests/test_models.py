@@ -14,8 +14,9 @@ from stereocalib.models.backbones import adapt_first_conv
 from stereocalib.params import OUTPUTS, PAPER_PARAMS, POINT
 from stereocalib.rig import StereoRig
 
-RIG = StereoRig(fx=120.0, fy=118.0, u0=61.3, v0=33.2, baseline=0.42, tx=1.6, ty=0.2, tz=1.35, pitch=0.04,
-                yaw=-0.02, roll=0.01)
+RIG = StereoRig(
+    fx=120.0, fy=118.0, u0=61.3, v0=33.2, baseline=0.42, tx=1.6, ty=0.2, tz=1.35, pitch=0.04, yaw=-0.02, roll=0.01
+)
 
 
 @pytest.mark.parametrize("name", list(BACKBONES))
@@ -141,5 +142,6 @@ def test_constant_label_is_standardised_with_unit_std():
     sizes = torch.tensor([[112.0, 112.0]]).expand(50, 2)
     codec = TargetCodec(OUTPUTS).fit(targets, sizes)
     assert codec.std[codec.index("roll")].item() == 1.0
-    assert codec.std[codec.index("baseline")].item() == pytest.approx(targets[:, OUTPUTS.index("baseline")].std(
-        unbiased=False).item(), rel=1e-5)
+    assert codec.std[codec.index("baseline")].item() == pytest.approx(
+        targets[:, OUTPUTS.index("baseline")].std(unbiased=False).item(), rel=1e-5
+    )

@@ -29,8 +29,19 @@ from stereocalib.refine.stereo import left_right_check
 from stereocalib.rig import _rx, _ry, _rz
 
 W, H = 256, 128
-RIG = StereoRig(fx=180.0, fy=182.0, u0=W / 2 + 2.5, v0=H / 2 - 4.0, baseline=0.54, tx=1.2, ty=0.1, tz=1.5,
-                pitch=math.radians(3.0), yaw=math.radians(2.0), roll=math.radians(1.5))
+RIG = StereoRig(
+    fx=180.0,
+    fy=182.0,
+    u0=W / 2 + 2.5,
+    v0=H / 2 - 4.0,
+    baseline=0.54,
+    tx=1.2,
+    ty=0.1,
+    tz=1.5,
+    pitch=math.radians(3.0),
+    yaw=math.radians(2.0),
+    roll=math.radians(1.5),
+)
 DEG = math.pi / 180.0
 _TABLE = np.random.default_rng(7).random((256, 256))
 
@@ -51,15 +62,22 @@ def _texture(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return sum(w * _value_noise(x / s + 17.0 * w, y / s) for s, w in ((0.06, 0.5), (0.25, 0.3), (1.0, 0.2)))
 
 
-def _cast(rig: StereoRig, R: np.ndarray, centre: np.ndarray, shape, facade: float | None, wall: float | None,
-          supersample: int = 1):
+def _cast(
+    rig: StereoRig,
+    R: np.ndarray,
+    centre: np.ndarray,
+    shape,
+    facade: float | None,
+    wall: float | None,
+    supersample: int = 1,
+):
     """Ray-cast the scene from a camera (R: vehicle-from-camera, centre in the vehicle frame).
 
     Returns the grey image in [0, 1] (averaged over s x s samples per pixel) and, for s = 1, the depth x_cam
     in m (NaN for sky), each (H, W)."""
     h, w = shape
     s = supersample
-    v, u = np.mgrid[0:h * s, 0:w * s]
+    v, u = np.mgrid[0 : h * s, 0 : w * s]
     u, v = (u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5
     ray = np.stack([np.ones_like(u), -(u - rig.u0) / rig.fx, -(v - rig.v0) / rig.fy], axis=-1)
     dirs = ray @ R.T  # x_cam = 1 along each ray, so the ray parameter is the depth x_cam
@@ -80,16 +98,23 @@ def _cast(rig: StereoRig, R: np.ndarray, centre: np.ndarray, shape, facade: floa
     return grey, np.where(np.isfinite(depth), depth, np.nan) if s == 1 else None
 
 
-def render_pair(rig: StereoRig = RIG, facade: float | None = None, wall: float | None = None,
-                R_rel: np.ndarray | None = None, c_rel: np.ndarray | None = None):
+def render_pair(
+    rig: StereoRig = RIG,
+    facade: float | None = None,
+    wall: float | None = None,
+    R_rel: np.ndarray | None = None,
+    c_rel: np.ndarray | None = None,
+):
     """uint8 left and right images; the right camera at c_rel with rotation R_rel in the left camera frame
     (rectified by default: R_rel = I, c_rel = (0, -baseline, 0))."""
     R = rig.rotation()
     R_rel = np.eye(3) if R_rel is None else R_rel
     c_rel = np.array([0.0, -rig.baseline, 0.0]) if c_rel is None else c_rel
     t = rig.translation()
-    images = [_cast(rig, R, t, (H, W), facade, wall, supersample=3)[0],
-              _cast(rig, R @ R_rel, t + R @ c_rel, (H, W), facade, wall, supersample=3)[0]]
+    images = [
+        _cast(rig, R, t, (H, W), facade, wall, supersample=3)[0],
+        _cast(rig, R @ R_rel, t + R @ c_rel, (H, W), facade, wall, supersample=3)[0],
+    ]
     return [np.clip(np.rint(g * 255), 0, 255).astype(np.uint8) for g in images]
 
 
@@ -187,8 +212,9 @@ def test_sgbm_disparity_matches_truth(textured_pair):
     assert disparity_proxy(d, u, v) == pytest.approx(truth[v, u], abs=0.3)
     # The sample-dict layout (torch float (3, H, W) in [0, 1]) gives the same map as uint8 arrays.
     as_tensor = [torch.from_numpy(np.repeat(im[None], 3, axis=0) / 255.0).float() for im in (left, right)]
-    d_rgb = compute_disparity(np.repeat(left[..., None], 3, -1), np.repeat(right[..., None], 3, -1),
-                              max_disparity=RIG.fx * RIG.baseline / 3.0)
+    d_rgb = compute_disparity(
+        np.repeat(left[..., None], 3, -1), np.repeat(right[..., None], 3, -1), max_disparity=RIG.fx * RIG.baseline / 3.0
+    )
     np.testing.assert_array_equal(compute_disparity(*as_tensor, max_disparity=RIG.fx * RIG.baseline / 3.0), d_rgb)
 
 
@@ -256,7 +282,8 @@ def _project(rig: StereoRig, p_cam: np.ndarray) -> np.ndarray:
 def test_euler_from_rotation_inverts_rig_rotation(seed):
     pitch, yaw, roll = np.random.default_rng(seed).uniform(-1.0, 1.0, 3)
     assert euler_from_rotation(StereoRig(pitch=pitch, yaw=yaw, roll=roll).rotation()) == pytest.approx(
-        (pitch, yaw, roll), abs=1e-12)
+        (pitch, yaw, roll), abs=1e-12
+    )
 
 
 def test_pose_from_synthetic_correspondences():
@@ -295,16 +322,21 @@ def test_essential_feature_path_on_rendered_pair():
 
 # --- fusion ------------------------------------------------------------------------------------------------
 def test_fuse_inverse_variance_by_hand():
-    values, sigma = fuse({"pitch": 0.02, "tz": 1.6}, {"pitch": 0.01, "tz": 0.1},
-                         {"pitch": 0.01, "tz": 1.5}, {"pitch": 0.005, "tz": 0.1})
+    values, sigma = fuse(
+        {"pitch": 0.02, "tz": 1.6}, {"pitch": 0.01, "tz": 0.1}, {"pitch": 0.01, "tz": 1.5}, {"pitch": 0.005, "tz": 0.1}
+    )
     # weights 1e4 and 4e4: (0.02 * 1e4 + 0.01 * 4e4) / 5e4 = 0.012; sigma = 5e4 ** -0.5
     assert values["pitch"] == pytest.approx(0.012) and sigma["pitch"] == pytest.approx(0.0044721359549995)
     assert values["tz"] == pytest.approx(1.55) and sigma["tz"] == pytest.approx(0.1 / math.sqrt(2))
 
 
 def test_fuse_missing_nan_and_exact():
-    values, sigma = fuse({"pitch": 0.3, "roll": math.nan, "tz": 1.0}, {"tz": 0.0},
-                         {"pitch": 0.1, "roll": 0.02, "tz": 2.0}, {"pitch": 0.5, "roll": 0.1, "tz": 0.1})
+    values, sigma = fuse(
+        {"pitch": 0.3, "roll": math.nan, "tz": 1.0},
+        {"tz": 0.0},
+        {"pitch": 0.1, "roll": 0.02, "tz": 2.0},
+        {"pitch": 0.5, "roll": 0.1, "tz": 0.1},
+    )
     assert values["pitch"] == 0.1 and sigma["pitch"] == 0.5  # prior without sigma is uninformative
     assert values["roll"] == 0.02  # NaN value ignored
     assert values["tz"] == 1.0 and sigma["tz"] == 0.0  # zero sigma is exact

@@ -40,8 +40,9 @@ def _visible(disp: np.ndarray) -> np.ndarray:
     lands = np.abs(xr[:, None, :] - xr[:, :, None]) < 1.0
     occluded = (nearer & lands).any(-1)
     pad = np.pad(disp, 1, mode="edge")
-    spread = np.max([np.abs(pad[1 + dy:H + 1 + dy, 1 + dx:W + 1 + dx] - disp)
-                     for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0)
+    spread = np.max(
+        [np.abs(pad[1 + dy : H + 1 + dy, 1 + dx : W + 1 + dx] - disp) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0
+    )
     return (disp > 0) & ~occluded & (spread < 1.0) & (xr > 3.0)
 
 
@@ -51,8 +52,10 @@ def test_right_view_is_left_view_warped_by_the_exact_disparity(driving):
         assert mask.mean() > 0.3
         left = s.left.astype(float)
         u = np.arange(SIZE[0], dtype=float)[None, :]
-        err = {shift: np.abs(_bilinear_row(s.right.astype(float), u - s.disparity - shift) - left)[mask].mean()
-               for shift in (0.0, 2.0, -2.0, 0.5, -0.5)}
+        err = {
+            shift: np.abs(_bilinear_row(s.right.astype(float), u - s.disparity - shift) - left)[mask].mean()
+            for shift in (0.0, 2.0, -2.0, 0.5, -0.5)
+        }
         # Noise, exposure and white balance differ between the cameras; geometry must not add to them:
         # already half a pixel off is measurably worse.
         assert err[0.0] < 0.45 * min(err[2.0], err[-2.0]), err
@@ -94,9 +97,18 @@ def test_cvgl_disparity_is_the_rectified_equivalent_of_the_fixed_left_mount():
     pr = get_preset("cvgl")
     for s in render_samples("cvgl", 3, [0, 1290, 1800], size=(64, 64)):
         assert s.rig.u0 == s.rig.v0 == 32 and s.rig.baseline == s.rig.tx < 0
-        left = StereoRig(fx=s.rig.fx, fy=s.rig.fy, u0=32, v0=32, tx=pr.mount[0], ty=0.0,
-                         tz=pr.mount[2] + pr.mount_origin_height, pitch=math.radians(-pr.mount[3]),
-                         yaw=0.0, roll=0.0)
+        left = StereoRig(
+            fx=s.rig.fx,
+            fy=s.rig.fy,
+            u0=32,
+            v0=32,
+            tx=pr.mount[0],
+            ty=0.0,
+            tz=pr.mount[2] + pr.mount_origin_height,
+            pitch=math.radians(-pr.mount[3]),
+            yaw=0.0,
+            roll=0.0,
+        )
         expected = _ground_disparity(left, 64, 64, abs(s.rig.baseline))
         rel = np.abs(s.disparity[48:] - expected[48:]) / expected[48:]
         assert np.nanmean(rel < 1e-4) > 0.5
@@ -106,12 +118,14 @@ def test_cvgl_disparity_is_the_rectified_equivalent_of_the_fixed_left_mount():
 def test_a_sample_is_the_same_bytes_alone_or_in_any_batch():
     alone = render_samples("driving", 11, [14], size=(64, 32))[0]
     for batch in ([3, 14, 30], [14, 2]):
-        other = next(s for s in render_samples("driving", 11, batch, size=(64, 32)) if s.frame == alone.frame
-                     and s.episode == alone.episode)
+        other = next(
+            s
+            for s in render_samples("driving", 11, batch, size=(64, 32))
+            if s.frame == alone.frame and s.episode == alone.episode
+        )
         for name in ("left", "right", "disparity"):
             assert getattr(other, name).tobytes() == getattr(alone, name).tobytes()
-        assert (other.u_ref, other.v_ref, other.d_ref, other.rig) == (alone.u_ref, alone.v_ref, alone.d_ref,
-                                                                       alone.rig)
+        assert (other.u_ref, other.v_ref, other.d_ref, other.rig) == (alone.u_ref, alone.v_ref, alone.d_ref, alone.rig)
     assert alone.left.dtype == np.uint8 and alone.left.shape == (32, 64, 3)
     assert alone.disparity.dtype == np.float32 and alone.disparity.shape == (32, 64)
 

@@ -26,8 +26,9 @@ from stereocalib.training.module import lr_factor, recompute_batchnorm
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 METHODS = ("mn-baseline", "mn-cpl-u", "mn-cpl-a", "sn-baseline", "sn-cpl-u", "sn-cpl-a")
 SIZE = (64, 32)
-RIG = StereoRig(fx=50.0, fy=49.0, u0=30.2, v0=17.1, baseline=0.4, tx=1.5, ty=0.3, tz=1.4, pitch=0.06,
-                yaw=0.05, roll=-0.03)
+RIG = StereoRig(
+    fx=50.0, fy=49.0, u0=30.2, v0=17.1, baseline=0.4, tx=1.5, ty=0.3, tz=1.4, pitch=0.06, yaw=0.05, roll=-0.03
+)
 
 
 def quick_config(method: str = "mn-baseline", **changes) -> TrainConfig:
@@ -111,7 +112,8 @@ def test_mirrored_sample_labels_follow_the_geometry(monkeypatch):
     for u, v, d in out["points"].tolist():
         assert (u, v, d) == pytest.approx((W - 1 - 10 + 4.0, 20.0, 4.0))
         assert np.array(new_rig.pixel_to_vehicle(u, v, d)) == pytest.approx(
-            np.array(RIG.pixel_to_vehicle(10, 20, 4.0)) * [1, -1, 1])
+            np.array(RIG.pixel_to_vehicle(10, 20, 4.0)) * [1, -1, 1]
+        )
 
 
 def test_batchnorm_statistics_are_recomputed_exactly():
@@ -145,7 +147,8 @@ def test_learning_rate_schedules():
     falling = [lr_factor("onecycle", s, 100) for s in range(30, 101)]
     assert rising == sorted(rising) and falling == sorted(falling, reverse=True)
     assert (lr_factor("cosine", 0, 10), lr_factor("cosine", 5, 10), lr_factor("cosine", 10, 10)) == pytest.approx(
-        (1.0, 0.5, 0.0))
+        (1.0, 0.5, 0.0)
+    )
 
 
 def mean_predictor_error(codec, loader) -> float:
@@ -171,8 +174,23 @@ def test_end_to_end_training_beats_the_training_mean(dataset, tmp_path):
     assert summary["val_error"] < 0.95 * baseline, (summary, baseline)
 
     out = tmp_path / "eval"
-    assert main(["evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(dataset), "--split", "test",
-                 "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(run / "best.ckpt"),
+                "--data",
+                str(dataset),
+                "--split",
+                "test",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     for name in ("scatter.png", "errors.png", "hfov_accuracy.png", "labels.png", "metrics.md"):
         assert (out / name).stat().st_size > 0, name
@@ -219,8 +237,20 @@ def test_split_protocol_is_checked(dataset, tmp_path):
     assert check_split_protocol(dataset, None) == "frames"
     with pytest.raises(StereocalibError, match="episodes"):
         check_split_protocol(dataset, "episodes")
-    code = main(["train", "--config", str(CONFIGS / "mn-cpl-a.yaml"), "--data", str(dataset), "--out",
-                 str(tmp_path / "x"), "--split", "episodes", "--quiet"])
+    code = main(
+        [
+            "train",
+            "--config",
+            str(CONFIGS / "mn-cpl-a.yaml"),
+            "--data",
+            str(dataset),
+            "--out",
+            str(tmp_path / "x"),
+            "--split",
+            "episodes",
+            "--quiet",
+        ]
+    )
     assert code == 2
 
 
@@ -234,8 +264,10 @@ def test_average_predicts_the_arithmetic_training_mean(dataset, tmp_path):
     labels = read_labels(dataset)
     train_rows = labels[labels["split"] == "train"]
     out = tmp_path / "eval"
-    assert main(["evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(dataset), "--out", str(out),
-                 "--quiet"]) == 0
+    assert (
+        main(["evaluate", "--checkpoint", str(run / "best.ckpt"), "--data", str(dataset), "--out", str(out), "--quiet"])
+        == 0
+    )
     predictions = pd.read_csv(out / "predictions.csv", dtype={"id": str})
     for name in ("fx", "u0", "baseline", "pitch", "tz", "disparity"):
         assert predictions[f"pred_{name}"].to_numpy() == pytest.approx(train_rows[name].mean(), rel=1e-5), name

@@ -61,10 +61,12 @@ DECODING = (
     "baseline, tx, ty, tz, X, Y, Z = q in metres; pitch, yaw, roll = q in radians (vehicle frame x forward, "
     "y left, z up; positive pitch tilts the optical axis down). See stereocalib.models.targets."
 )
-INPUTS = ("left, right: float32 (B, 3, H, W) RGB in [0, 1], the rectified pair cropped to the centred window of "
-          "the model's aspect ratio (x0, y0, W, H), then resized to the model's input size (bilinear, antialiased: "
-          "torch.nn.functional.interpolate(antialias=True, align_corners=False)); decode at that window's W x H, "
-          "then add x0 to u0 and y0 to v0 for the whole image")
+INPUTS = (
+    "left, right: float32 (B, 3, H, W) RGB in [0, 1], the rectified pair cropped to the centred window of "
+    "the model's aspect ratio (x0, y0, W, H), then resized to the model's input size (bilinear, antialiased: "
+    "torch.nn.functional.interpolate(antialias=True, align_corners=False)); decode at that window's W x H, "
+    "then add x0 to u0 and y0 to v0 for the whole image"
+)
 
 
 @dataclass
@@ -83,8 +85,9 @@ def as_rgb(image: Any, what: str) -> np.ndarray:
     if isinstance(image, Image.Image):
         return np.asarray(image.convert("RGB"), dtype=np.uint8)
     if not isinstance(image, np.ndarray):
-        raise StereocalibError(f"{what}: expected a file path, a PIL image or a numpy array, "
-                               f"got {type(image).__name__}")
+        raise StereocalibError(
+            f"{what}: expected a file path, a PIL image or a numpy array, got {type(image).__name__}"
+        )
     a = image[..., None] if image.ndim == 2 else image
     if a.ndim != 3 or a.shape[2] not in (1, 3, 4):
         raise StereocalibError(f"{what}: array of shape {image.shape} is not an image (expected H x W x 3)")
@@ -118,12 +121,14 @@ def refined(left: np.ndarray, right: np.ndarray, rig: StereoRig) -> StereoRig:
     result = refine(left, right, rig, prior_sigma=rig.extra["uncertainty"])
     ground = result.diagnostics.get("ground", {})
     extra = dict(rig.extra)
-    extra["uncertainty"] = {**rig.extra["uncertainty"],
-                            **{k: v for k, v in result.sigma.items() if math.isfinite(v)}}
+    extra["uncertainty"] = {**rig.extra["uncertainty"], **{k: v for k, v in result.sigma.items() if math.isfinite(v)}}
     extra["refine"] = {
-        "used": bool(ground.get("reliable")), "reason": ground.get("reason"),
-        "inlier_ratio": ground.get("inlier_ratio"), "residual_m": ground.get("residual_m"),
-        "ground": {k: ground.get(k) for k in ("pitch", "roll", "tz")}, "warnings": list(result.warnings),
+        "used": bool(ground.get("reliable")),
+        "reason": ground.get("reason"),
+        "inlier_ratio": ground.get("inlier_ratio"),
+        "residual_m": ground.get("residual_m"),
+        "ground": {k: ground.get(k) for k in ("pitch", "roll", "tz")},
+        "warnings": list(result.warnings),
     }
     return StereoRig(**result.rig.to_dict(), extra=extra)
 
@@ -136,8 +141,15 @@ class Calibrator:
     tta: average with the mirrored-and-swapped pair (and measure their disagreement); info: checkpoint details.
     """
 
-    def __init__(self, model: CalibrationNet, config: TrainConfig, stats: ValidationStats | None = None,
-                 source: str = "", tta: bool = True, info: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        model: CalibrationNet,
+        config: TrainConfig,
+        stats: ValidationStats | None = None,
+        source: str = "",
+        tta: bool = True,
+        info: dict[str, Any] | None = None,
+    ) -> None:
         self.model = model.eval()
         self.config = config
         self.input_size = (int(config.input_size[0]), int(config.input_size[1]))
@@ -153,8 +165,9 @@ class Calibrator:
 
     # --- loading -------------------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None, *, val_data: str | os.PathLike | None = None,
-             tta: bool = True) -> Calibrator:
+    def load(
+        cls, path: str | os.PathLike | None = None, *, val_data: str | os.PathLike | None = None, tta: bool = True
+    ) -> Calibrator:
         """The shipped model (``path`` None), a shipped-form folder (or its model.json) or a training checkpoint.
 
         ``val_data``: a dataset folder whose validation split measures the model's error scale now (a training
@@ -181,8 +194,10 @@ class Calibrator:
 
         meta_path, weights_path = folder / META, folder / WEIGHTS
         if not meta_path.is_file() or not weights_path.is_file():
-            raise StereocalibError(f"{folder}: not a shipped model (needs {META} and {WEIGHTS}); "
-                                   "pass a training checkpoint or a folder written by `stereocalib export --ship`")
+            raise StereocalibError(
+                f"{folder}: not a shipped model (needs {META} and {WEIGHTS}); "
+                "pass a training checkpoint or a folder written by `stereocalib export --ship`"
+            )
         try:
             meta = json.loads(meta_path.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -230,8 +245,9 @@ class Calibrator:
         for b in range(B):
             size = (int(sizes[b][0]), int(sizes[b][1]))
             plain = self._at_size(real[b], size)
-            back = mirror_rig(StereoRig.from_dict(self._at_size(real[B + b], size)), size[0]).to_dict() \
-                if self.tta else {}
+            back = (
+                mirror_rig(StereoRig.from_dict(self._at_size(real[B + b], size)), size[0]).to_dict() if self.tta else {}
+            )
             for i, name in enumerate(self.names):
                 if name in back:  # rig fields; the disparity refers to another pixel in the mirrored pair
                     values[b, i] = (plain[name] + back[name]) / 2.0
@@ -242,13 +258,20 @@ class Calibrator:
 
     def _rig(self, values: np.ndarray, mirror: np.ndarray, size: tuple[int, int]) -> StereoRig:
         estimate = dict(zip(self.names, (float(v) for v in values)))
-        validation = {n: real_sigma(n, self.stats.sigma[n], estimate[n], size) if n in self.stats.sigma else math.nan
-                      for n in self.names}
+        validation = {
+            n: real_sigma(n, self.stats.sigma[n], estimate[n], size) if n in self.stats.sigma else math.nan
+            for n in self.names
+        }
         parts = {"validation": validation, "mirror": dict(zip(self.names, (float(m) for m in mirror)))}
         sigma = {n: math.hypot(validation[n], parts["mirror"][n]) for n in self.names}
         rig = StereoRig.from_dict(estimate)
-        extra = {"hfov_deg": math.degrees(rig.hfov(size[0])), "uncertainty": sigma, "image_size": list(size),
-                 "uncertainty_parts": parts, "uncertainty_source": self.stats.source}
+        extra = {
+            "hfov_deg": math.degrees(rig.hfov(size[0])),
+            "uncertainty": sigma,
+            "image_size": list(size),
+            "uncertainty_parts": parts,
+            "uncertainty_source": self.stats.source,
+        }
         if "disparity" in estimate:
             extra["disparity"] = estimate["disparity"]
         return StereoRig(**rig.to_dict(), extra=extra)
@@ -272,7 +295,7 @@ class Calibrator:
         check_pair(a, b, what)
         size = (a.shape[1], a.shape[0])
         x0, y0, w, h = self.crop_box(size)
-        crop_a, crop_b = a[y0:y0 + h, x0:x0 + w], b[y0:y0 + h, x0:x0 + w]
+        crop_a, crop_b = a[y0 : y0 + h, x0 : x0 + w], b[y0 : y0 + h, x0 : x0 + w]
         values, mirror = self._estimate(self.network_input(crop_a)[None], self.network_input(crop_b)[None], [(w, h)])
         rig = self._rig(values[0], mirror[0], (w, h))
         extra = {**rig.extra, "image_size": list(size), "crop": [x0, y0, w, h]}
@@ -303,13 +326,22 @@ class Calibrator:
         fused, sigma = fuse_frames(values, sigmas, validation, self.stats.correlation)
         rig = StereoRig.from_dict(fused)
         size = rigs[0].extra["image_size"]
-        return StereoRig(**rig.to_dict(), extra={
-            "hfov_deg": math.degrees(rig.hfov(size[0])), "uncertainty": sigma, "image_size": list(size),
-            "frames": len(rigs), "uncertainty_source": self.stats.source,
-        })
+        return StereoRig(
+            **rig.to_dict(),
+            extra={
+                "hfov_deg": math.degrees(rig.hfov(size[0])),
+                "uncertainty": sigma,
+                "image_size": list(size),
+                "frames": len(rigs),
+                "uncertainty_source": self.stats.source,
+            },
+        )
 
     def predict_sequence(
-        self, pairs: Iterable, progress: bool = True, on_error: Callable[[str, str], None] | None = None,
+        self,
+        pairs: Iterable,
+        progress: bool = True,
+        on_error: Callable[[str, str], None] | None = None,
         refine: bool = False,
     ) -> tuple[StereoRig, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused rig, one FrameEstimate per pair).
@@ -334,8 +366,10 @@ class Calibrator:
                     size = rig.extra["image_size"]
                 elif rig.extra["image_size"] != size:
                     w, h = rig.extra["image_size"]
-                    raise StereocalibError(f"frame {name}: {w}x{h} px, but the sequence's first usable frame is "
-                                           f"{size[0]}x{size[1]} px (one rig, one image size)")
+                    raise StereocalibError(
+                        f"frame {name}: {w}x{h} px, but the sequence's first usable frame is "
+                        f"{size[0]}x{size[1]} px (one rig, one image size)"
+                    )
                 frames.append(FrameEstimate(str(name), rig))
             except StereocalibError as e:
                 frames.append(FrameEstimate(str(name), None, str(e)))
@@ -343,8 +377,9 @@ class Calibrator:
                     on_error(str(name), str(e))
         good = [f.rig for f in frames if f.rig is not None]
         if not good:
-            raise StereocalibError(f"none of the {len(frames)} frames of the sequence is usable "
-                                   f"(first problem: {frames[0].error})")
+            raise StereocalibError(
+                f"none of the {len(frames)} frames of the sequence is usable (first problem: {frames[0].error})"
+            )
         return self.fuse(good), frames
 
     # --- validation statistics -----------------------------------------------------------------------------
@@ -356,8 +391,15 @@ class Calibrator:
             sizes = batch["size"].double().numpy()
             values, mirror = self._estimate(batch["left"], batch["right"], sizes)
             truth = batch["target"].double().numpy()[:, columns]
-            errors.append(np.stack([scale_free(n, values[:, i], sizes) - scale_free(n, truth[:, i], sizes)
-                                    for i, n in enumerate(self.names)], 1))
+            errors.append(
+                np.stack(
+                    [
+                        scale_free(n, values[:, i], sizes) - scale_free(n, truth[:, i], sizes)
+                        for i, n in enumerate(self.names)
+                    ],
+                    1,
+                )
+            )
             mirrors.append(mirror)
             absolute.append(np.abs(values - truth))
             episodes += [m.get("episode", f"pair {len(episodes) + j}") for j, m in enumerate(batch["meta"])]
@@ -367,8 +409,9 @@ class Calibrator:
         sigma, correlation = measure(np.concatenate(errors), episodes, self.names)
         mae = dict(zip(self.names, (float(x) for x in np.nanmean(np.concatenate(absolute), 0))))
         mirror_mae = dict(zip(self.names, (float(x) for x in np.mean(np.concatenate(mirrors), 0))))
-        return ValidationStats(sigma, correlation, len(episodes), first, mae, mirror_mae,
-                               f"validation split ({len(episodes)} pairs)")
+        return ValidationStats(
+            sigma, correlation, len(episodes), first, mae, mirror_mae, f"validation split ({len(episodes)} pairs)"
+        )
 
     # --- export --------------------------------------------------------------------------------------------
     def export_onnx(self, path: str | os.PathLike, opset: int = 17) -> dict[str, Any]:
@@ -385,21 +428,41 @@ class Calibrator:
         axes = {name: {0: "batch"} for name in ("left", "right", "z")}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notes
-            torch.onnx.export(self.model, (example[0], example[1]), buffer, input_names=["left", "right"],
-                              output_names=["z"], dynamic_axes=axes, opset_version=opset, dynamo=False)
+            torch.onnx.export(
+                self.model,
+                (example[0], example[1]),
+                buffer,
+                input_names=["left", "right"],
+                output_names=["z"],
+                dynamic_axes=axes,
+                opset_version=opset,
+                dynamo=False,
+            )
         proto = onnx.load_from_string(buffer.getvalue())
         codec = self.model.codec
-        info = {"input_size": [w, h], "inputs": INPUTS, "outputs": list(codec.names),
-                "mean": codec.mean.tolist(), "std": codec.std.tolist(), "decoding": DECODING,
-                "source": self.source, "stereocalib": __version__}
+        info = {
+            "input_size": [w, h],
+            "inputs": INPUTS,
+            "outputs": list(codec.names),
+            "mean": codec.mean.tolist(),
+            "std": codec.std.tolist(),
+            "decoding": DECODING,
+            "source": self.source,
+            "stereocalib": __version__,
+        }
         onnx.helper.set_model_props(proto, {"stereocalib": json.dumps(info)})
         atomic_write_bytes(path, proto.SerializeToString())
         return info
 
 
 def ship(
-    checkpoint: str | os.PathLike, out_dir: str | os.PathLike = SHIPPED_DIR, data: str | os.PathLike | None = None,
-    *, fp16: bool = True, batch_size: int = 32, max_mb: float = 25.0,
+    checkpoint: str | os.PathLike,
+    out_dir: str | os.PathLike = SHIPPED_DIR,
+    data: str | os.PathLike | None = None,
+    *,
+    fp16: bool = True,
+    batch_size: int = 32,
+    max_mb: float = 25.0,
 ) -> dict[str, Any]:
     """Convert a training checkpoint into the shipped form in ``out_dir`` (default: the package's weights folder).
 
@@ -411,29 +474,44 @@ def ship(
     from safetensors.torch import save
 
     if data is None:
-        raise StereocalibError("shipping a model needs --data: the dataset folder whose val split measures its "
-                               "error scale")
+        raise StereocalibError(
+            "shipping a model needs --data: the dataset folder whose val split measures its error scale"
+        )
     calibrator = Calibrator.load(checkpoint)
     loader = validation_loader(data, calibrator.input_size, batch_size)
     stats = calibrator.measure(loader)
     model = calibrator.model
     parameters = {name for name, _ in model.named_parameters()}
-    tensors = {k: (v.half() if fp16 and k in parameters and v.is_floating_point() else v).detach().clone().contiguous()
-               for k, v in model.state_dict().items()}
+    tensors = {
+        k: (v.half() if fp16 and k in parameters and v.is_floating_point() else v).detach().clone().contiguous()
+        for k, v in model.state_dict().items()
+    }
     blob = save(tensors, metadata={"format": SHIPPED_FORMAT})
     if len(blob) > max_mb * 1e6:
-        raise StereocalibError(f"{checkpoint}: weights take {len(blob) / 1e6:.1f} MB, more than {max_mb:g} MB; "
-                               "ship with fp16 or a smaller backbone")
+        raise StereocalibError(
+            f"{checkpoint}: weights take {len(blob) / 1e6:.1f} MB, more than {max_mb:g} MB; "
+            "ship with fp16 or a smaller backbone"
+        )
     codec = model.codec
     info = {"checkpoint": Path(checkpoint).name, **calibrator.info}
     meta = {
-        "format": SHIPPED_FORMAT, "version": 1, "stereocalib": __version__,
+        "format": SHIPPED_FORMAT,
+        "version": 1,
+        "stereocalib": __version__,
         "config": calibrator.config.to_dict(),
-        "target_statistics": {"outputs": list(codec.names), "mean": codec.mean.tolist(), "std": codec.std.tolist(),
-                              "decoding": DECODING},
+        "target_statistics": {
+            "outputs": list(codec.names),
+            "mean": codec.mean.tolist(),
+            "std": codec.std.tolist(),
+            "decoding": DECODING,
+        },
         "uncertainty": stats.to_dict(),
-        "weights": {"file": WEIGHTS, "parameters": "float16" if fp16 else "float32", "bytes": len(blob),
-                    "sha256": hashlib.sha256(blob).hexdigest()},
+        "weights": {
+            "file": WEIGHTS,
+            "parameters": "float16" if fp16 else "float32",
+            "bytes": len(blob),
+            "sha256": hashlib.sha256(blob).hexdigest(),
+        },
         "source": info,
     }
     out = Path(out_dir)
@@ -443,6 +521,7 @@ def ship(
     shipped = Calibrator.load(out)
     batch = next(iter(loader))
     with torch.no_grad():
-        change = float((shipped.model(batch["left"], batch["right"]) - model(batch["left"], batch["right"]))
-                       .abs().max())
+        change = float(
+            (shipped.model(batch["left"], batch["right"]) - model(batch["left"], batch["right"])).abs().max()
+        )
     return {"out_dir": str(out), "bytes": len(blob), "validation": stats.to_dict(), "max_abs_z_change": change}

@@ -44,15 +44,22 @@ def guard_disparity(d: Tensor, min_disparity: float | None = None) -> Tensor:
         return d.clamp(min=min_disparity)
     if bool((d <= 0).any()):
         raise ValueError(
-            "disparity must be > 0 to back-project (got a value <= 0); mask invalid pixels first "
-            "or pass min_disparity"
+            "disparity must be > 0 to back-project (got a value <= 0); mask invalid pixels first or pass min_disparity"
         )
     return d
 
 
 def pixel_to_camera(
-    u: Tensor, v: Tensor, d: Tensor, fx: Number, fy: Number, u0: Number, v0: Number, baseline: Number,
-    *, min_disparity: float | None = None,
+    u: Tensor,
+    v: Tensor,
+    d: Tensor,
+    fx: Number,
+    fy: Number,
+    u0: Number,
+    v0: Number,
+    baseline: Number,
+    *,
+    min_disparity: float | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Paper Eq. 4a-4c: pixel (u, v) [px] with disparity d [px] -> (x_cam, y_cam, z_cam) [m]."""
     d = guard_disparity(d, min_disparity)
@@ -63,8 +70,15 @@ def pixel_to_camera(
 
 
 def camera_to_vehicle(
-    x_cam: Tensor, y_cam: Tensor, z_cam: Tensor, tx: Number, ty: Number, tz: Number,
-    pitch: Tensor, yaw: Number = 0.0, roll: Number = 0.0,
+    x_cam: Tensor,
+    y_cam: Tensor,
+    z_cam: Tensor,
+    tx: Number,
+    ty: Number,
+    tz: Number,
+    pitch: Tensor,
+    yaw: Number = 0.0,
+    roll: Number = 0.0,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Paper Eq. 5a-5c generalised with yaw and roll: [X Y Z] = R [x_cam y_cam z_cam] + [tx ty tz] (m)."""
     R = rotation_matrix(_t(pitch, x_cam), yaw, roll)
@@ -74,8 +88,15 @@ def camera_to_vehicle(
 
 
 def vehicle_to_camera(
-    X: Tensor, Y: Tensor, Z: Tensor, tx: Number, ty: Number, tz: Number,
-    pitch: Tensor, yaw: Number = 0.0, roll: Number = 0.0,
+    X: Tensor,
+    Y: Tensor,
+    Z: Tensor,
+    tx: Number,
+    ty: Number,
+    tz: Number,
+    pitch: Tensor,
+    yaw: Number = 0.0,
+    roll: Number = 0.0,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Inverse of :func:`camera_to_vehicle`: [x y z]_cam = R^T ([X Y Z] - t)."""
     R = rotation_matrix(_t(pitch, X), yaw, roll)
@@ -85,7 +106,13 @@ def vehicle_to_camera(
 
 
 def camera_to_pixel(
-    x_cam: Tensor, y_cam: Tensor, z_cam: Tensor, fx: Number, fy: Number, u0: Number, v0: Number,
+    x_cam: Tensor,
+    y_cam: Tensor,
+    z_cam: Tensor,
+    fx: Number,
+    fy: Number,
+    u0: Number,
+    v0: Number,
     baseline: Number,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Pinhole projection: u = u0 - fx y/x, v = v0 - fy z/x, d = fx b / x (px). Points need x_cam > 0."""
@@ -96,9 +123,22 @@ def camera_to_pixel(
 
 
 def pixel_to_vehicle(
-    u: Tensor, v: Tensor, d: Tensor, fx: Number, fy: Number, u0: Number, v0: Number, baseline: Number,
-    tx: Number, ty: Number, tz: Number, pitch: Tensor, yaw: Number = 0.0, roll: Number = 0.0,
-    *, min_disparity: float | None = None,
+    u: Tensor,
+    v: Tensor,
+    d: Tensor,
+    fx: Number,
+    fy: Number,
+    u0: Number,
+    v0: Number,
+    baseline: Number,
+    tx: Number,
+    ty: Number,
+    tz: Number,
+    pitch: Tensor,
+    yaw: Number = 0.0,
+    roll: Number = 0.0,
+    *,
+    min_disparity: float | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Pixel and disparity -> vehicle-frame point (X, Y, Z) in metres (paper Eq. 4a-5c)."""
     cam = pixel_to_camera(u, v, d, fx, fy, u0, v0, baseline, min_disparity=min_disparity)
@@ -106,8 +146,20 @@ def pixel_to_vehicle(
 
 
 def vehicle_to_pixel(
-    X: Tensor, Y: Tensor, Z: Tensor, fx: Number, fy: Number, u0: Number, v0: Number, baseline: Number,
-    tx: Number, ty: Number, tz: Number, pitch: Tensor, yaw: Number = 0.0, roll: Number = 0.0,
+    X: Tensor,
+    Y: Tensor,
+    Z: Tensor,
+    fx: Number,
+    fy: Number,
+    u0: Number,
+    v0: Number,
+    baseline: Number,
+    tx: Number,
+    ty: Number,
+    tz: Number,
+    pitch: Tensor,
+    yaw: Number = 0.0,
+    roll: Number = 0.0,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Vehicle-frame point (m) -> pixel (u, v) and rectified disparity d (px)."""
     cam = vehicle_to_camera(X, Y, Z, tx, ty, tz, pitch, yaw, roll)
@@ -125,8 +177,17 @@ def pixel_grid(height: int, width: int, *, dtype=torch.float32, device=None) -> 
 
 
 def disparity_to_points(
-    disparity: Tensor, fx: Number, fy: Number, u0: Number, v0: Number, baseline: Number,
-    tx: Number | None = None, ty: Number = 0.0, tz: Number = 0.0, pitch: Number = 0.0, yaw: Number = 0.0,
+    disparity: Tensor,
+    fx: Number,
+    fy: Number,
+    u0: Number,
+    v0: Number,
+    baseline: Number,
+    tx: Number | None = None,
+    ty: Number = 0.0,
+    tz: Number = 0.0,
+    pitch: Number = 0.0,
+    yaw: Number = 0.0,
     roll: Number = 0.0,
 ) -> tuple[Tensor, Tensor]:
     """Disparity map (..., H, W) [px] -> points (..., H, W, 3) [m] and a validity mask (..., H, W).

@@ -63,15 +63,33 @@ def back_project(params: Tensor, u: Tensor, v: Tensor, d: Tensor, min_disparity:
     and pixels (u, v) with disparity d (..., K) -> vehicle-frame points (..., K, 3) in metres."""
     p = {name: params[..., i : i + 1] for i, name in enumerate(CAMERA_PARAMS)}
     X, Y, Z = pixel_to_vehicle(
-        u, v, d, p["fx"], p["fy"], p["u0"], p["v0"], p["baseline"], p["tx"], p["ty"], p["tz"], p["pitch"],
-        p["yaw"], p["roll"], min_disparity=min_disparity,
+        u,
+        v,
+        d,
+        p["fx"],
+        p["fy"],
+        p["u0"],
+        p["v0"],
+        p["baseline"],
+        p["tx"],
+        p["ty"],
+        p["tz"],
+        p["pitch"],
+        p["yaw"],
+        p["roll"],
+        min_disparity=min_disparity,
     )
     return torch.stack([X, Y, Z], -1)
 
 
 def cpl_terms(
-    pred: Tensor, names: Sequence[str], target: Tensor, ref: Tensor, point_scale: Tensor,
-    points: Tensor | None = None, min_disparity: float = 1e-3,
+    pred: Tensor,
+    names: Sequence[str],
+    target: Tensor,
+    ref: Tensor,
+    point_scale: Tensor,
+    points: Tensor | None = None,
+    min_disparity: float = 1e-3,
 ) -> Tensor:
     """Separated camera projection loss terms (len(names),), in ``names`` order.
 
@@ -157,7 +175,12 @@ class CalibrationLoss(nn.Module):
         self.adaptive = AdaptiveWeights(len(self.names)) if kind == "cpl-a" else None
 
     def forward(
-        self, z_pred: Tensor, z_true: Tensor, pred: Tensor, batch: dict, point_scale: Tensor,
+        self,
+        z_pred: Tensor,
+        z_true: Tensor,
+        pred: Tensor,
+        batch: dict,
+        point_scale: Tensor,
     ) -> tuple[Tensor, Tensor]:
         """z_pred/z_true: standardised (B, n); pred: the same predictions in real units; batch: ``target``,
         ``ref`` and optionally ``points``; point_scale: (3,) m. Returns (total, terms (n,))."""

@@ -13,8 +13,12 @@ from importlib import resources
 
 #: Which published table holds which (metric, data) cell.
 TABLES = {
-    ("nmae", "cvgl"): "table1", ("nmae", "tsinghua-daimler"): "table2", ("nmae", "cityscapes"): "table3",
-    ("hfov_acc", "cvgl"): "table4", ("hfov_acc", "tsinghua-daimler"): "table5", ("hfov_acc", "cityscapes"): "table6",
+    ("nmae", "cvgl"): "table1",
+    ("nmae", "tsinghua-daimler"): "table2",
+    ("nmae", "cityscapes"): "table3",
+    ("hfov_acc", "cvgl"): "table4",
+    ("hfov_acc", "tsinghua-daimler"): "table5",
+    ("hfov_acc", "cityscapes"): "table6",
 }
 
 

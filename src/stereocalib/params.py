@@ -20,7 +20,19 @@ OUTPUTS: tuple[str, ...] = ALL_PARAMS + POINT
 ANGLES: frozenset[str] = frozenset({"pitch", "yaw", "roll"})
 
 UNITS: dict[str, str] = {
-    "fx": "px", "fy": "px", "u0": "px", "v0": "px", "disparity": "px",
-    "baseline": "m", "tx": "m", "ty": "m", "tz": "m", "X": "m", "Y": "m", "Z": "m",
-    "pitch": "rad", "yaw": "rad", "roll": "rad",
+    "fx": "px",
+    "fy": "px",
+    "u0": "px",
+    "v0": "px",
+    "disparity": "px",
+    "baseline": "m",
+    "tx": "m",
+    "ty": "m",
+    "tz": "m",
+    "X": "m",
+    "Y": "m",
+    "Z": "m",
+    "pitch": "rad",
+    "yaw": "rad",
+    "roll": "rad",
 }

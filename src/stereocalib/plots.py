@@ -161,14 +161,15 @@ def parameter_boxplots(
 
 def columns(predictions, prefix: str) -> dict[str, np.ndarray]:
     """``{P: values}`` of a predictions table's ``<prefix>P`` columns (``true_`` or ``pred_``)."""
-    return {c[len(prefix):]: predictions[c].to_numpy(dtype=float) for c in predictions.columns if c.startswith(prefix)}
+    return {c[len(prefix) :]: predictions[c].to_numpy(dtype=float) for c in predictions.columns if c.startswith(prefix)}
 
 
 def hfov_errors_deg(predictions) -> np.ndarray:
     """|HFoV error| (deg) per row of a predictions table with true_fx, pred_fx and width (NaN where unknown)."""
     width = predictions["width"].to_numpy(dtype=float)
-    true, pred = (np.degrees(2 * np.arctan(width / (2 * predictions[c].to_numpy(dtype=float))))
-                  for c in ("true_fx", "pred_fx"))
+    true, pred = (
+        np.degrees(2 * np.arctan(width / (2 * predictions[c].to_numpy(dtype=float)))) for c in ("true_fx", "pred_fx")
+    )
     return np.abs(pred - true)
 
 

@@ -60,20 +60,34 @@ class ValidationStats:
     source: str = "validation split"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"sigma_scale_free": self.sigma, "correlation": self.correlation, "pairs": self.pairs,
-                "image_size": self.image_size, "mae": self.mae, "mirror_mae": self.mirror_mae, "source": self.source}
+        return {
+            "sigma_scale_free": self.sigma,
+            "correlation": self.correlation,
+            "pairs": self.pairs,
+            "image_size": self.image_size,
+            "mae": self.mae,
+            "mirror_mae": self.mirror_mae,
+            "source": self.source,
+        }
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ValidationStats:
-        return cls(dict(d["sigma_scale_free"]), dict(d.get("correlation", {})), int(d.get("pairs", 0)),
-                   d.get("image_size"), dict(d.get("mae", {})), dict(d.get("mirror_mae", {})),
-                   str(d.get("source", "validation split")))
+        return cls(
+            dict(d["sigma_scale_free"]),
+            dict(d.get("correlation", {})),
+            int(d.get("pairs", 0)),
+            d.get("image_size"),
+            dict(d.get("mae", {})),
+            dict(d.get("mirror_mae", {})),
+            str(d.get("source", "validation split")),
+        )
 
 
 def scale_free(name: str, value: np.ndarray, size: np.ndarray) -> np.ndarray:
     """Real-unit values (N,) of output ``name`` at image sizes (N, 2) -> the network's scale-free quantity."""
-    return to_scale_free(name, torch.as_tensor(value, dtype=torch.float64),
-                         torch.as_tensor(size, dtype=torch.float64)).numpy()
+    return to_scale_free(
+        name, torch.as_tensor(value, dtype=torch.float64), torch.as_tensor(size, dtype=torch.float64)
+    ).numpy()
 
 
 def real_sigma(name: str, sigma: float, value: float, size: tuple[int, int]) -> float:
@@ -110,8 +124,10 @@ def measure(errors: np.ndarray, episodes: Sequence[Any], names: Sequence[str]) -
 
 
 def fuse_frames(
-    values: Sequence[Mapping[str, float]], sigmas: Sequence[Mapping[str, float]],
-    validation: Sequence[Mapping[str, float]], correlation: Mapping[str, float],
+    values: Sequence[Mapping[str, float]],
+    sigmas: Sequence[Mapping[str, float]],
+    validation: Sequence[Mapping[str, float]],
+    correlation: Mapping[str, float],
 ) -> tuple[dict[str, float], dict[str, float]]:
     """Fuse per-frame estimates (values, total sigmas s_i, validation parts v_i; real units) -> (values, sigmas).
 
@@ -120,9 +136,11 @@ def fuse_frames(
     fused, s_iv = fuse_many(values, sigmas)
     out_sigma = {}
     for name, x in fused.items():
-        rows = [(float(v[name]), float(s[name]), float(p.get(name, s[name])))
-                for v, s, p in zip(values, sigmas, validation)
-                if name in v and math.isfinite(v[name]) and math.isfinite(s.get(name, math.nan)) and s[name] > 0]
+        rows = [
+            (float(v[name]), float(s[name]), float(p.get(name, s[name])))
+            for v, s, p in zip(values, sigmas, validation)
+            if name in v and math.isfinite(v[name]) and math.isfinite(s.get(name, math.nan)) and s[name] > 0
+        ]
         if len(rows) < 2:
             out_sigma[name] = s_iv[name]
             continue

@@ -37,9 +37,14 @@ def _cell_line(results: Path, protocol: str, methods: dict) -> str:
 
 
 #: The headline columns: (metrics key, parameter, header, scale).
-HEADLINE = (("nmae", "fx", "fx NMAE", 1.0), ("hfov_acc", "5", "HFoV within 5 deg", 1.0),
-            ("median_ae", "pitch", "pitch median [deg]", 1.0), ("median_ae", "tz", "height median [cm]", 100.0),
-            ("median_ae", "baseline", "baseline median [cm]", 100.0), ("median_ae", "roll", "roll median [deg]", 1.0))
+HEADLINE = (
+    ("nmae", "fx", "fx NMAE", 1.0),
+    ("hfov_acc", "5", "HFoV within 5 deg", 1.0),
+    ("median_ae", "pitch", "pitch median [deg]", 1.0),
+    ("median_ae", "tz", "height median [cm]", 100.0),
+    ("median_ae", "baseline", "baseline median [cm]", 100.0),
+    ("median_ae", "roll", "roll median [deg]", 1.0),
+)
 
 
 def headline_table(methods: dict[str, dict]) -> str:

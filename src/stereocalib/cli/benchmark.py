@@ -24,8 +24,11 @@ def register(sub) -> None:
         default="cvgl-frames,driving-episodes",
         help=f"comma-separated, from {', '.join(PROTOCOLS)} (default cvgl-frames,driving-episodes)",
     )
-    p.add_argument("--methods", default=",".join(PAPER_METHODS),
-                   help="comma-separated methods (default: the paper's nine; also geometric and hybrid)")
+    p.add_argument(
+        "--methods",
+        default=",".join(PAPER_METHODS),
+        help="comma-separated methods (default: the paper's nine; also geometric and hybrid)",
+    )
     p.add_argument("--pairs", type=int, help="override the pairs per dataset of the run size")
     p.add_argument("--max-epochs", type=int, help="override the epochs of the run size")
     p.add_argument("--backbone", help="override the backbone of the run size")

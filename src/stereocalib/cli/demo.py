@@ -18,8 +18,10 @@ from stereocalib.rig import StereoRig
 def example_files() -> dict[str, str]:
     """Paths of the bundled example: left.png, right.png and its true camera.json."""
     root = resources.files("stereocalib.data").joinpath("example")
-    return {name: str(root.joinpath(f"{name}.{ext}")) for name, ext in
-            (("left", "png"), ("right", "png"), ("camera", "json"))}
+    return {
+        name: str(root.joinpath(f"{name}.{ext}"))
+        for name, ext in (("left", "png"), ("right", "png"), ("camera", "json"))
+    }
 
 
 def register(sub) -> None:
@@ -38,21 +40,36 @@ def run(args) -> int:
     rig = calibrator.predict(files["left"], files["right"], refine=not args.no_refine)
     out = sys.stdout
     w, h = rig.extra["image_size"]
-    print(f"stereocalib demo: the bundled {w}x{h} pair ({files['left']}), model "
-          f"{args.model or 'shipped'}{'' if args.no_refine else ', refined by the ground plane'}", file=out)
+    print(
+        f"stereocalib demo: the bundled {w}x{h} pair ({files['left']}), model "
+        f"{args.model or 'shipped'}{'' if args.no_refine else ', refined by the ground plane'}",
+        file=out,
+    )
     print(f"  {'parameter':<10}{'estimate':>11}{'1-sigma':>10}{'truth':>11}{'error':>10}  unit", file=out)
     for name in RIG_FIELDS:
         scale, unit = (math.degrees(1.0), "deg") if name in ANGLES else (1.0, UNITS[name])
         value, true = getattr(rig, name) * scale, getattr(truth, name) * scale
         sigma = rig.extra["uncertainty"].get(name, math.nan) * scale
         print(f"  {name:<10}{value:>11.3f}{sigma:>10.3f}{true:>11.3f}{value - true:>+10.3f}  {unit}", file=out)
-    print(f"  {'hfov':<10}{rig.extra['hfov_deg']:>11.2f}{'':>10}{math.degrees(truth.hfov(w)):>11.2f}"
-          f"{rig.extra['hfov_deg'] - math.degrees(truth.hfov(w)):>+10.2f}  deg", file=out)
+    print(
+        f"  {'hfov':<10}{rig.extra['hfov_deg']:>11.2f}{'':>10}{math.degrees(truth.hfov(w)):>11.2f}"
+        f"{rig.extra['hfov_deg'] - math.degrees(truth.hfov(w)):>+10.2f}  deg",
+        file=out,
+    )
     refine = rig.extra.get("refine")
     if refine:
         state = "used" if refine["used"] else "not used"
-        print(f"  ground-plane refinement {state}" + (f" ({refine['reason']})" if not refine["used"] else
-              f": inlier ratio {refine['inlier_ratio']:.2f}, residual {refine['residual_m'] * 100:.1f} cm"), file=out)
-    print("Calibrate your own pair: stereocalib predict LEFT.png RIGHT.png [--refine] [--format kitti --out FILE]",
-          file=out)
+        print(
+            f"  ground-plane refinement {state}"
+            + (
+                f" ({refine['reason']})"
+                if not refine["used"]
+                else f": inlier ratio {refine['inlier_ratio']:.2f}, residual {refine['residual_m'] * 100:.1f} cm"
+            ),
+            file=out,
+        )
+    print(
+        "Calibrate your own pair: stereocalib predict LEFT.png RIGHT.png [--refine] [--format kitti --out FILE]",
+        file=out,
+    )
     return 0

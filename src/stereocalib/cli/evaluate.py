@@ -22,8 +22,9 @@ from stereocalib.errors import StereocalibError
 
 
 def register(sub) -> None:
-    p = sub.add_parser("evaluate", help="evaluate a trained checkpoint on a dataset split",
-                       description=__doc__.split("\n\n")[0])
+    p = sub.add_parser(
+        "evaluate", help="evaluate a trained checkpoint on a dataset split", description=__doc__.split("\n\n")[0]
+    )
     from stereocalib.datasets import KINDS
     from stereocalib.evaluation.refined import register_evaluate_options
 
@@ -31,11 +32,17 @@ def register(sub) -> None:
     p.add_argument("--data", help="a synthetic dataset folder (stereocalib generate)")
     p.add_argument("--dataset", choices=KINDS, help="a real dataset kind, read from --root in its published layout")
     p.add_argument("--root", help="the real dataset's root folder (with --dataset)")
-    p.add_argument("--split", help="split to evaluate (synthetic: train, val, test or all, default test; real "
-                   "datasets: their own split names, default all)")
+    p.add_argument(
+        "--split",
+        help="split to evaluate (synthetic: train, val, test or all, default test; real "
+        "datasets: their own split names, default all)",
+    )
     p.add_argument("--out", required=True, help="folder for metrics.json and predictions.csv")
-    p.add_argument("--method", help="geometric or hybrid (geometry, see above), else the method name written in "
-                   "metrics.json (default: the checkpoint config's)")
+    p.add_argument(
+        "--method",
+        help="geometric or hybrid (geometry, see above), else the method name written in "
+        "metrics.json (default: the checkpoint config's)",
+    )
     p.add_argument("--towns", help="synthetic data: evaluate only these town styles, comma-separated")
     register_evaluate_options(p)  # --synth-right, --limit
     p.add_argument("--batch-size", type=int, default=32, help="pairs per forward pass (default 32)")
@@ -81,9 +88,18 @@ class Mapped:
 
 
 def evaluate_checkpoint(
-    checkpoint: str | os.PathLike, data: str | os.PathLike, split: str | None = "test", method: str | None = None,
-    batch_size: int = 32, num_workers: int = 0, progress: bool = False, *, kind: str | None = None,
-    towns: list[int] | None = None, synth_right: bool = False, limit: int | None = None,
+    checkpoint: str | os.PathLike,
+    data: str | os.PathLike,
+    split: str | None = "test",
+    method: str | None = None,
+    batch_size: int = 32,
+    num_workers: int = 0,
+    progress: bool = False,
+    *,
+    kind: str | None = None,
+    towns: list[int] | None = None,
+    synth_right: bool = False,
+    limit: int | None = None,
 ):
     """(metrics.json dict, predictions DataFrame) of a checkpoint on a dataset split (None = every pair).
 
@@ -117,10 +133,19 @@ def evaluate_checkpoint(
     y_true = {n: true[:, OUTPUTS.index(n)].numpy() for n in names}
     y_pred = {n: pred[:, i].numpy() for i, n in enumerate(names)}
     metrics = evaluate_predictions(y_true, y_pred, sizes[:, 0].numpy(), params=list(names))
-    head = {"method": method or loaded.config.method, "dataset": f"{kind}:{data}" if kind else str(data),
-            "split": split if split is not None else "all", "synth_right": synth_right, "towns": towns}
-    info = {"preset": dataset.meta.get("preset"), "image_size": dataset.meta.get("size"),
-            "checkpoint": str(checkpoint), "backbone": loaded.config.backbone}
+    head = {
+        "method": method or loaded.config.method,
+        "dataset": f"{kind}:{data}" if kind else str(data),
+        "split": split if split is not None else "all",
+        "synth_right": synth_right,
+        "towns": towns,
+    }
+    info = {
+        "preset": dataset.meta.get("preset"),
+        "image_size": dataset.meta.get("size"),
+        "checkpoint": str(checkpoint),
+        "backbone": loaded.config.backbone,
+    }
     table: dict[str, Any] = {"id": ids, "width": sizes[:, 0].numpy(), "height": sizes[:, 1].numpy()}
     for n in names:
         table[f"true_{n}"] = y_true[n]
@@ -152,10 +177,19 @@ def run(args) -> int:
             return rc
     if not args.checkpoint:
         raise StereocalibError("--checkpoint is required (a network to evaluate), unless --method geometric")
-    metrics, predictions = evaluate_checkpoint(args.checkpoint, data, split, args.method, args.batch_size,
-                                               args.num_workers, progress=not args.quiet, kind=args.dataset,
-                                               towns=parse_towns(args.towns), synth_right=args.synth_right,
-                                               limit=args.limit)
+    metrics, predictions = evaluate_checkpoint(
+        args.checkpoint,
+        data,
+        split,
+        args.method,
+        args.batch_size,
+        args.num_workers,
+        progress=not args.quiet,
+        kind=args.dataset,
+        towns=parse_towns(args.towns),
+        synth_right=args.synth_right,
+        limit=args.limit,
+    )
     write_results(out, metrics, predictions)
     hfov = metrics["hfov_acc"].get("2")
     hfov_text = f", HFoV within 2 deg {hfov:.1%}" if hfov is not None else ""

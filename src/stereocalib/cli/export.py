@@ -25,8 +25,9 @@ TOLERANCE = 1e-4
 
 
 def register(sub) -> None:
-    p = sub.add_parser("export", help="export a model to ONNX or to the shipped form",
-                       description=__doc__.split("\n\n")[0])
+    p = sub.add_parser(
+        "export", help="export a model to ONNX or to the shipped form", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("--checkpoint", help="training checkpoint or shipped-model folder (default: the shipped model)")
     p.add_argument("--onnx", metavar="FILE", help="write the network as ONNX to FILE (atomically)")
     p.add_argument("--ship", metavar="DIR", help="write model.safetensors + model.json into DIR (needs --data)")
@@ -59,9 +60,11 @@ def run(args) -> int:
         if args.checkpoint is None:
             raise StereocalibError("--ship needs --checkpoint (the training checkpoint to ship)")
         result = ship(args.checkpoint, args.ship, args.data, fp16=not args.fp32)
-        print(f"wrote {result['out_dir']} ({result['bytes'] / 1e6:.1f} MB of weights; validation pairs "
-              f"{result['validation']['pairs']}; largest output change from rounding {result['max_abs_z_change']:.2e})",
-              file=sys.stderr)
+        print(
+            f"wrote {result['out_dir']} ({result['bytes'] / 1e6:.1f} MB of weights; validation pairs "
+            f"{result['validation']['pairs']}; largest output change from rounding {result['max_abs_z_change']:.2e})",
+            file=sys.stderr,
+        )
     if args.onnx:
         from stereocalib.calibrator import Calibrator
 
@@ -72,6 +75,8 @@ def run(args) -> int:
             Path(args.onnx).unlink()
             raise StereocalibError(f"{args.onnx}: ONNX Runtime differs from PyTorch by {error:.2e} (> {TOLERANCE})")
         w, h = calibrator.input_size
-        print(f"wrote {args.onnx} (inputs left, right at {w}x{h} px; ONNX Runtime matches PyTorch within {error:.1e})",
-              file=sys.stderr)
+        print(
+            f"wrote {args.onnx} (inputs left, right at {w}x{h} px; ONNX Runtime matches PyTorch within {error:.1e})",
+            file=sys.stderr,
+        )
     return 0

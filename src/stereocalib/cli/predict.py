@@ -37,24 +37,33 @@ UNCERTAINTY_HELP = (
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "predict", help="calibrate a stereo rig from a pair or a sequence of pairs",
-        description=__doc__.split("\n\n")[0], epilog=UNCERTAINTY_HELP,
+        "predict",
+        help="calibrate a stereo rig from a pair or a sequence of pairs",
+        description=__doc__.split("\n\n")[0],
+        epilog=UNCERTAINTY_HELP,
     )
     p.add_argument("left", nargs="?", help="left image of a rectified pair (any format Pillow reads)")
     p.add_argument("right", nargs="?", help="right image of the pair (same size as the left)")
     p.add_argument("--left-dir", help="sequence mode: folder (or glob) of left images, paired with --right-dir by name")
     p.add_argument("--right-dir", help="sequence mode: folder (or glob) of right images")
     p.add_argument("--model", help="trained checkpoint (.ckpt) or shipped-model folder (default: the shipped model)")
-    p.add_argument("--format", choices=FORMATS, default="cityscapes",
-                   help="calibration file format (default cityscapes)")
+    p.add_argument(
+        "--format", choices=FORMATS, default="cityscapes", help="calibration file format (default cityscapes)"
+    )
     p.add_argument("--out", help="write the calibration to this file (atomically) in --format")
     p.add_argument("--json", action="store_true", help="machine-readable output only (no summary, no progress bar)")
-    p.add_argument("--no-mirror", action="store_true",
-                   help="skip the mirrored-pair pass (about 2x faster; the uncertainty then lacks its mirror part)")
-    p.add_argument("--refine", action="store_true",
-                   help="refine pitch, roll and height with the pair's own geometry (SGBM disparity and a RANSAC "
-                   "ground-plane fit, fused with the network by their uncertainties; falls back to the network, "
-                   "with a warning, when no ground is visible)")
+    p.add_argument(
+        "--no-mirror",
+        action="store_true",
+        help="skip the mirrored-pair pass (about 2x faster; the uncertainty then lacks its mirror part)",
+    )
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="refine pitch, roll and height with the pair's own geometry (SGBM disparity and a RANSAC "
+        "ground-plane fit, fused with the network by their uncertainties; falls back to the network, "
+        "with a warning, when no ground is visible)",
+    )
     p.add_argument("--per-frame", metavar="FILE.csv", help="sequence mode: write each frame's estimate to a CSV")
     p.set_defaults(func=run)
 
@@ -91,8 +100,10 @@ def result_rig(rig: StereoRig, model: str) -> StereoRig:
 def summary(rig: StereoRig, what: str, model: str, source: str) -> str:
     """Readable lines: each parameter with its 1-sigma, angles in degrees, then the HFoV."""
     w, h = rig.extra["image_size"]["width"], rig.extra["image_size"]["height"]
-    lines = [f"stereocalib predict: {what}, {w}x{h} px, model {model}", f"  {'parameter':<10}{'value':>12}"
-             f"{'1-sigma':>12}"]
+    lines = [
+        f"stereocalib predict: {what}, {w}x{h} px, model {model}",
+        f"  {'parameter':<10}{'value':>12}{'1-sigma':>12}",
+    ]
     for name in RIG_FIELDS:
         value, sigma = getattr(rig, name), rig.extra["uncertainty"].get(name)
         unit = "deg" if name in ANGLES else UNITS[name]
@@ -104,8 +115,10 @@ def summary(rig: StereoRig, what: str, model: str, source: str) -> str:
     refine = rig.extra.get("refine")
     if refine:
         if refine["used"]:
-            lines.append(f"  refined by the ground plane: inlier ratio {refine['inlier_ratio']:.2f}, residual "
-                         f"{refine['residual_m'] * 100:.1f} cm")
+            lines.append(
+                f"  refined by the ground plane: inlier ratio {refine['inlier_ratio']:.2f}, residual "
+                f"{refine['residual_m'] * 100:.1f} cm"
+            )
         lines += [f"  warning: {w}" for w in refine["warnings"]]
     return "\n".join(lines)
 
@@ -118,8 +131,11 @@ def per_frame_csv(frames) -> str:
     writer = csv.DictWriter(text, columns, lineterminator="\n")
     writer.writeheader()
     for f in frames:
-        row: dict[str, Any] = {"frame": f.name, "status": "ok" if f.rig is not None else "skipped",
-                               "error": f.error or ""}
+        row: dict[str, Any] = {
+            "frame": f.name,
+            "status": "ok" if f.rig is not None else "skipped",
+            "error": f.error or "",
+        }
         if f.rig is not None:
             row.update({n: repr(float(getattr(f.rig, n, f.rig.extra.get(n, math.nan)))) for n in names})
             row["hfov_deg"] = repr(f.rig.extra["hfov_deg"])
@@ -162,8 +178,9 @@ def run(args) -> int:
         def report(name: str, message: str) -> None:
             tqdm.write(f"stereocalib predict: skipped frame {name}: {message}", file=sys.stderr)
 
-        rig, frames = calibrator.predict_sequence([(n, str(a), str(b)) for n, a, b in pairs],
-                                                  progress=not args.json, on_error=report, refine=args.refine)
+        rig, frames = calibrator.predict_sequence(
+            [(n, str(a), str(b)) for n, a, b in pairs], progress=not args.json, on_error=report, refine=args.refine
+        )
         skipped = sum(f.rig is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"
         if args.per_frame:

@@ -34,8 +34,11 @@ def register(sub) -> None:
     p.add_argument("--batch-size", type=int, help="override batch_size (per device)")
     p.add_argument("--lr", type=float, help="override lr")
     p.add_argument("--input-size", help="override input_size: network input WxH in px, e.g. 224x112")
-    p.add_argument("--split", choices=("frames", "episodes"),
-                   help="the split protocol you expect; checked against the dataset's meta.json")
+    p.add_argument(
+        "--split",
+        choices=("frames", "episodes"),
+        help="the split protocol you expect; checked against the dataset's meta.json",
+    )
     p.add_argument("--seed", type=int, help="override seed")
     p.add_argument("--towns", help="train and validate on these town styles only, comma-separated (e.g. 1)")
     p.add_argument("--num-workers", type=int, help="DataLoader worker processes (override num_workers)")
@@ -77,14 +80,23 @@ def _prepare_run(out: Path, resume: bool) -> None:
         return
     existing = [name for name in CHECKPOINTS if (out / name).exists()]
     if existing:
-        raise StereocalibError(f"{out}: already holds {', '.join(existing)}; pass --resume to continue it "
-                               "or choose a new --out")
+        raise StereocalibError(
+            f"{out}: already holds {', '.join(existing)}; pass --resume to continue it or choose a new --out"
+        )
     out.mkdir(parents=True, exist_ok=True)
 
 
 def train(
-    config, data: str | os.PathLike, out: str | os.PathLike, *, resume: bool = False, split: str | None = None,
-    accelerator: str = "auto", devices: Any = "auto", strategy: str = "auto", num_nodes: int = 1,
+    config,
+    data: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    resume: bool = False,
+    split: str | None = None,
+    accelerator: str = "auto",
+    devices: Any = "auto",
+    strategy: str = "auto",
+    num_nodes: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Train ``config`` (a :class:`~stereocalib.training.config.TrainConfig`) on ``data`` into ``out``.
@@ -124,34 +136,53 @@ def train(
         return _fit_average(module, datamodule, out)
 
     on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
-    best = ModelCheckpoint(dirpath=out, filename="best", monitor=MONITOR, mode="min", save_last=True,
-                           enable_version_counter=False)
+    best = ModelCheckpoint(
+        dirpath=out, filename="best", monitor=MONITOR, mode="min", save_last=True, enable_version_counter=False
+    )
     trainer = L.Trainer(
-        max_epochs=config.max_epochs, accelerator=accelerator, devices=devices, strategy=strategy,
-        num_nodes=num_nodes, deterministic=True if on_cpu else "warn", default_root_dir=out,
+        max_epochs=config.max_epochs,
+        accelerator=accelerator,
+        devices=devices,
+        strategy=strategy,
+        num_nodes=num_nodes,
+        deterministic=True if on_cpu else "warn",
+        default_root_dir=out,
         logger=[CSVLogger(out, name="logs"), TensorBoardLogger(out, name="tensorboard")],
         callbacks=[best, EarlyStopping(MONITOR, patience=config.patience, mode="min")],
-        enable_progress_bar=progress, enable_model_summary=progress,
+        enable_progress_bar=progress,
+        enable_model_summary=progress,
         log_every_n_steps=min(50, datamodule.steps_per_epoch()),
     )
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(out / "last.ckpt") if resume else None)
-    summary: dict[str, Any] = {"best": str(out / "best.ckpt"), "epochs": trainer.current_epoch,
-                               "global_step": trainer.global_step}
+    summary: dict[str, Any] = {
+        "best": str(out / "best.ckpt"),
+        "epochs": trainer.current_epoch,
+        "global_step": trainer.global_step,
+    }
     if not trainer.is_global_zero:
         return summary
 
     loaded = load_checkpoint(out / "best.ckpt")
     val_loader = datamodule.val_dataloader()
     before = validation_error(loaded.model, val_loader)
-    summary.update(val_error=before, bn_recomputed=False,
-                   val_error_mean_predictor=mean_predictor_error(loaded.codec, *label_targets(datamodule.val_set)))
+    summary.update(
+        val_error=before,
+        bn_recomputed=False,
+        val_error_mean_predictor=mean_predictor_error(loaded.codec, *label_targets(datamodule.val_set)),
+    )
     if config.recompute_bn:
         used = recompute_batchnorm(loaded.model, datamodule.bn_dataloader(), config.bn_batches)
         after = validation_error(loaded.model, val_loader) if used else before
         summary.update(val_error_bn=after)
         if used and after < before:
-            update_weights(out / "best.ckpt", loaded.model, bn_recomputed=True, bn_batches=used,
-                           val_error_before_bn=before, val_error=after)
+            update_weights(
+                out / "best.ckpt",
+                loaded.model,
+                bn_recomputed=True,
+                bn_batches=used,
+                val_error_before_bn=before,
+                val_error=after,
+            )
             summary.update(val_error=after, bn_recomputed=True)
     plot_curves(out)
     return summary
@@ -167,15 +198,25 @@ def _fit_average(module, datamodule, out: Path) -> dict[str, Any]:
     from stereocalib.training.module import validation_error
 
     module.model.fit_average(*label_targets(datamodule.train_set))
-    ckpt = {"state_dict": {PREFIX + k: v for k, v in module.model.state_dict().items()},
-            "hyper_parameters": {"config": module.config.to_dict()}, "epoch": 0, "global_step": 0,
-            "stereocalib": {"average": "training-set mean, no optimisation"}}
+    ckpt = {
+        "state_dict": {PREFIX + k: v for k, v in module.model.state_dict().items()},
+        "hyper_parameters": {"config": module.config.to_dict()},
+        "epoch": 0,
+        "global_step": 0,
+        "stereocalib": {"average": "training-set mean, no optimisation"},
+    }
     for name in CHECKPOINTS:
         with atomic_open(out / name, "wb") as fh:
             torch.save(ckpt, fh)
     error = validation_error(load_checkpoint(out / "best.ckpt").model, datamodule.val_dataloader())
-    return {"best": str(out / "best.ckpt"), "epochs": 0, "global_step": 0, "val_error": error,
-            "val_error_mean_predictor": error, "bn_recomputed": False}
+    return {
+        "best": str(out / "best.ckpt"),
+        "epochs": 0,
+        "global_step": 0,
+        "val_error": error,
+        "val_error_mean_predictor": error,
+        "bn_recomputed": False,
+    }
 
 
 def run(args) -> int:
@@ -191,16 +232,34 @@ def run(args) -> int:
         config = TrainConfig.load(args.config)
     input_size = list(parse_size(args.input_size)) if args.input_size else None
     towns = parse_towns(args.towns)
-    config = config.replace(input_size=input_size, backbone=args.backbone, max_epochs=args.max_epochs,
-                            batch_size=args.batch_size, lr=args.lr, seed=args.seed, num_workers=args.num_workers,
-                            towns=towns)
+    config = config.replace(
+        input_size=input_size,
+        backbone=args.backbone,
+        max_epochs=args.max_epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        num_workers=args.num_workers,
+        towns=towns,
+    )
     config.validate()
-    summary = train(config, args.data, out, resume=args.resume, split=args.split, accelerator=args.accelerator,
-                    devices=_devices(args.devices), strategy=args.strategy, num_nodes=args.num_nodes,
-                    progress=not args.quiet)
+    summary = train(
+        config,
+        args.data,
+        out,
+        resume=args.resume,
+        split=args.split,
+        accelerator=args.accelerator,
+        devices=_devices(args.devices),
+        strategy=args.strategy,
+        num_nodes=args.num_nodes,
+        progress=not args.quiet,
+    )
     if "val_error" in summary:
         bn = " (BatchNorm statistics re-estimated)" if summary["bn_recomputed"] else ""
-        print(f"{summary['best']}: validation error {summary['val_error']:.4f}{bn} (training-mean predictor "
-              f"{summary['val_error_mean_predictor']:.4f}) after {summary['epochs']} epochs "
-              f"({summary['global_step']} steps); curves in {out / 'curves.png'}")
+        print(
+            f"{summary['best']}: validation error {summary['val_error']:.4f}{bn} (training-mean predictor "
+            f"{summary['val_error_mean_predictor']:.4f}) after {summary['epochs']} epochs "
+            f"({summary['global_step']} steps); curves in {out / 'curves.png'}"
+        )
     return 0

@@ -58,8 +58,7 @@ def resize(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """(3, H, W) image -> (3, size[1], size[0]) (bilinear, antialiased)."""
     if image.shape[-1] == size[0] and image.shape[-2] == size[1]:
         return image
-    return F.interpolate(image[None], size=(size[1], size[0]), mode="bilinear", antialias=True,
-                         align_corners=False)[0]
+    return F.interpolate(image[None], size=(size[1], size[0]), mode="bilinear", antialias=True, align_corners=False)[0]
 
 
 class PrepareSample:
@@ -90,8 +89,11 @@ class PrepareSample:
             target = target_vector(rig, u_ref, float(ref[1]), d_ref)
             extra = torch.stack([mirror_pixels(extra[:, 0], extra[:, 2], W), extra[:, 1], extra[:, 2]], -1)
         out = {
-            "left": resize(left, self.input_size), "right": resize(right, self.input_size),
-            "target": target, "ref": ref, "size": torch.tensor([float(W), float(H)]),
+            "left": resize(left, self.input_size),
+            "right": resize(right, self.input_size),
+            "target": target,
+            "ref": ref,
+            "size": torch.tensor([float(W), float(H)]),
             "meta": sample["meta"],
         }
         if self.points > 1:

@@ -78,4 +78,3 @@ class Cityscapes(StereoDataset):
 
     def _read_disparity(self, path: Path) -> np.ndarray:
         return read_disparity_png(path, offset=1.0)
-

@@ -53,9 +53,17 @@ def cvgl_rig(params: dict[str, float], width: int, height: int) -> StereoRig:
     """The paper's mapping of CVGL labels (module docstring) for an image of ``width`` x ``height`` px."""
     f = width / (2.0 * math.tan(math.radians(params["fov"]) / 2.0))
     return StereoRig(
-        fx=f, fy=f, u0=width / 2.0, v0=height / 2.0,
-        baseline=params["x"], tx=params["x"], ty=params["y"], tz=params["z"],
-        pitch=math.radians(params["pitch"]), yaw=math.radians(params["yaw"]), roll=math.radians(params["roll"]),
+        fx=f,
+        fy=f,
+        u0=width / 2.0,
+        v0=height / 2.0,
+        baseline=params["x"],
+        tx=params["x"],
+        ty=params["y"],
+        tz=params["z"],
+        pitch=math.radians(params["pitch"]),
+        yaw=math.radians(params["yaw"]),
+        roll=math.radians(params["roll"]),
     )
 
 
@@ -79,13 +87,19 @@ class CVGL(StereoDataset):
                 params = episode / "params.txt"
                 self.calibration(params)  # a broken params.txt fails now, not mid-epoch
                 pairs = pair_files(
-                    index_files(episode, ".png", "LeftRGB_"), index_files(episode, ".png", "RightRGB_"),
-                    episode, episode,
+                    index_files(episode, ".png", "LeftRGB_"),
+                    index_files(episode, ".png", "RightRGB_"),
+                    episode,
+                    episode,
                 )
                 for key, left, right in pairs:
                     yield Frame(
-                        id=f"{town.name}/{episode.name}/{key}", left=left, right=right, disparity=None,
-                        calib=params, meta={"town": town.name, "episode": episode.name, "split": town.name},
+                        id=f"{town.name}/{episode.name}/{key}",
+                        left=left,
+                        right=right,
+                        disparity=None,
+                        calib=params,
+                        meta={"town": town.name, "episode": episode.name, "split": town.name},
                     )
 
     def _parse_calib(self, path: Path) -> dict[str, float]:
@@ -93,4 +107,3 @@ class CVGL(StereoDataset):
 
     def _rig(self, calib: dict[str, float], frame: Frame, size: tuple[int, int]) -> StereoRig:
         return cvgl_rig(calib, *size)
-

@@ -60,7 +60,10 @@ class _KittiDataset(StereoDataset):
     """Shared: the camera pair option and calibration through :mod:`stereocalib.io.kitti`."""
 
     def __init__(
-        self, root: str | Path, split: str | None = None, synth_right: bool = False,
+        self,
+        root: str | Path,
+        split: str | None = None,
+        synth_right: bool = False,
         cameras: tuple[int, int] = (2, 3),
     ) -> None:
         cameras = tuple(cameras)
@@ -94,8 +97,10 @@ class KittiRaw(_KittiDataset):
         """(date folder, drive folder) of every drive under root."""
         if (self.root.parent / "calib_cam_to_cam.txt").is_file() and self.root.name.endswith("_sync"):
             return [(self.root.parent, self.root)]
-        dates = [self.root] if (self.root / "calib_cam_to_cam.txt").is_file() else sorted(
-            p for p in self.root.iterdir() if (p / "calib_cam_to_cam.txt").is_file()
+        dates = (
+            [self.root]
+            if (self.root / "calib_cam_to_cam.txt").is_file()
+            else sorted(p for p in self.root.iterdir() if (p / "calib_cam_to_cam.txt").is_file())
         )
         return [(date, drive) for date in dates for drive in sorted(date.glob("*_drive_*_sync")) if drive.is_dir()]
 
@@ -106,7 +111,11 @@ class KittiRaw(_KittiDataset):
             self.calibration(calib)
             for key, lp, rp in self._pairs(drive / left / "data", drive / right / "data"):
                 yield Frame(
-                    id=f"{drive.name}/{key}", left=lp, right=rp, disparity=None, calib=calib,
+                    id=f"{drive.name}/{key}",
+                    left=lp,
+                    right=rp,
+                    disparity=None,
+                    calib=calib,
                     meta={"date": date.name, "drive": drive.name, "episode": drive.name},
                 )
 
@@ -142,7 +151,11 @@ class Kitti2015(_KittiDataset):
                     if disp is None:
                         raise StereocalibError(f"{disp_dir / (key + '_10.png')}: missing disparity; restore it")
                 yield Frame(
-                    id=f"{folder.name}/{key}_10", left=lp, right=rp, disparity=disp, calib=calib,
+                    id=f"{folder.name}/{key}_10",
+                    left=lp,
+                    right=rp,
+                    disparity=disp,
+                    calib=calib,
                     meta={"split": folder.name, "scene": key},
                 )
 
@@ -169,6 +182,10 @@ class KittiOdometry(_KittiDataset):
             self.calibration(calib)
             for key, lp, rp in self._pairs(seq / left, seq / right):
                 yield Frame(
-                    id=f"{seq.name}/{key}", left=lp, right=rp, disparity=None, calib=calib,
+                    id=f"{seq.name}/{key}",
+                    left=lp,
+                    right=rp,
+                    disparity=None,
+                    calib=calib,
                     meta={"sequence": seq.name, "episode": seq.name},
                 )

@@ -127,8 +127,10 @@ class Middlebury(StereoDataset):
     layout = "<scene>/im0.png, im1.png and calib.txt (root = one scene or a folder of scenes)"
 
     def _index(self) -> Iterable[Frame]:
-        scenes = [self.root] if (self.root / "calib.txt").is_file() else sorted(
-            p for p in self.root.iterdir() if (p / "calib.txt").is_file()
+        scenes = (
+            [self.root]
+            if (self.root / "calib.txt").is_file()
+            else sorted(p for p in self.root.iterdir() if (p / "calib.txt").is_file())
         )
         for scene in scenes:
             calib = scene / "calib.txt"
@@ -139,8 +141,12 @@ class Middlebury(StereoDataset):
                 if not image.is_file():
                     raise StereocalibError(f"{image}: missing (a Middlebury scene needs im0.png and im1.png)")
             yield Frame(
-                id=scene.name, left=left, right=right, disparity=disp,
-                calib=calib, meta={"scene": scene.name, "doffs": self.calibration(calib).doffs},
+                id=scene.name,
+                left=left,
+                right=right,
+                disparity=disp,
+                calib=calib,
+                meta={"scene": scene.name, "doffs": self.calibration(calib).doffs},
             )
 
     def _parse_calib(self, path: Path) -> MiddleburyCalib:
@@ -177,9 +183,16 @@ def middlebury_motorcycle(synth_right: bool = False) -> dict[str, Any]:
     left_t = torch.from_numpy(left).permute(2, 0, 1).float() / 255.0
     right_t = synthesize(left_t, disparity) if synth_right else right
     meta = {
-        "dataset": "middlebury-motorcycle", "id": "Motorcycle", "frame": "Motorcycle", "split": None,
-        "left": "skimage.data.stereo_motorcycle", "right": None if synth_right else "skimage.data.stereo_motorcycle",
-        "disparity": "skimage.data.stereo_motorcycle", "calib": "skimage.data.stereo_motorcycle docstring",
-        "synth_right": synth_right, "scene": "Motorcycle", "doffs": c["doffs"],
+        "dataset": "middlebury-motorcycle",
+        "id": "Motorcycle",
+        "frame": "Motorcycle",
+        "split": None,
+        "left": "skimage.data.stereo_motorcycle",
+        "right": None if synth_right else "skimage.data.stereo_motorcycle",
+        "disparity": "skimage.data.stereo_motorcycle",
+        "calib": "skimage.data.stereo_motorcycle docstring",
+        "synth_right": synth_right,
+        "scene": "Motorcycle",
+        "doffs": c["doffs"],
     }
     return make_sample(left_t, right_t, rig, disparity, *reference_pixel(rig, disparity), meta=meta)

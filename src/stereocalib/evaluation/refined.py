@@ -85,8 +85,10 @@ def ground_disparity(rig: StereoRig, u: float, v: float) -> float:
 def synth_right_view(sample: dict[str, Any]):
     """The sample's right view synthesised from its left image and ground-truth disparity (same layout)."""
     if sample.get("disparity") is None:
-        raise StereocalibError(f"sample {sample['meta'].get('id', '?')}: --synth-right needs a ground-truth "
-                               "disparity map, and this dataset has none")
+        raise StereocalibError(
+            f"sample {sample['meta'].get('id', '?')}: --synth-right needs a ground-truth "
+            "disparity map, and this dataset has none"
+        )
     return synthesize_right(sample["left"], sample["disparity"])[0]
 
 
@@ -95,8 +97,10 @@ def pose_fallback(root: str | os.PathLike) -> dict[str, float]:
     labels = read_labels(root)
     train = labels[labels["split"] == "train"]
     if train.empty:
-        raise StereocalibError(f"{root}: no train pairs to take the geometric method's fallback pose from "
-                               "(its mean pitch, roll and height); use a dataset with a train split")
+        raise StereocalibError(
+            f"{root}: no train pairs to take the geometric method's fallback pose from "
+            "(its mean pitch, roll and height); use a dataset with a train split"
+        )
     return {k: float(train[k].mean()) for k in POSE}
 
 
@@ -128,10 +132,19 @@ def _finite_or_none(x: float) -> float | None:
 
 def _unrefined(prior: StereoRig, prior_sigma: dict[str, float], reason: str) -> RefineResult:
     """The prior as the result, with the diagnostics of a ground fit that did not run."""
-    ground = {"reliable": False, "reason": reason, "inlier_ratio": math.nan, "residual_m": math.nan,
-              "residual_px": math.nan}
-    return RefineResult(rig=prior, sigma={k: prior_sigma.get(k, math.nan) for k in RIG_FIELDS},
-                        diagnostics={"ground": ground, "valid_fraction": math.nan}, warnings=[reason])
+    ground = {
+        "reliable": False,
+        "reason": reason,
+        "inlier_ratio": math.nan,
+        "residual_m": math.nan,
+        "residual_px": math.nan,
+    }
+    return RefineResult(
+        rig=prior,
+        sigma={k: prior_sigma.get(k, math.nan) for k in RIG_FIELDS},
+        diagnostics={"ground": ground, "valid_fraction": math.nan},
+        warnings=[reason],
+    )
 
 
 def evaluate_pair(sample: dict[str, Any], method: str, prior_of: PriorFn, synth_right: bool = False) -> dict:
@@ -165,12 +178,19 @@ def evaluate_pair(sample: dict[str, Any], method: str, prior_of: PriorFn, synth_
     ground = result.diagnostics["ground"]
     meta = sample["meta"]
     row: dict[str, Any] = {
-        "id": meta.get("id"), "episode": meta.get("episode"), "frame": meta.get("frame"),
-        "width": int(left.shape[-1]), "height": int(left.shape[-2]),
-        "ground_reliable": bool(ground["reliable"]), "fallback_reason": ground["reason"],
-        "inlier_ratio": ground["inlier_ratio"], "residual_m": ground["residual_m"],
-        "residual_px": ground["residual_px"], "valid_fraction": result.diagnostics["valid_fraction"],
-        "disparity_source": source if has_ref else "", "seconds": seconds,
+        "id": meta.get("id"),
+        "episode": meta.get("episode"),
+        "frame": meta.get("frame"),
+        "width": int(left.shape[-1]),
+        "height": int(left.shape[-2]),
+        "ground_reliable": bool(ground["reliable"]),
+        "fallback_reason": ground["reason"],
+        "inlier_ratio": ground["inlier_ratio"],
+        "residual_m": ground["residual_m"],
+        "residual_px": ground["residual_px"],
+        "valid_fraction": result.diagnostics["valid_fraction"],
+        "disparity_source": source if has_ref else "",
+        "seconds": seconds,
     }
     row.update({f"true_{k}": truth[k] for k in OUTPUTS})
     row.update({f"pred_{k}": pred[k] for k in OUTPUTS})
@@ -225,8 +245,11 @@ def evaluate_refined(
     bar = tqdm(range(n), unit="pair", desc=f"evaluate {method}", disable=not progress)
     predictions = pd.DataFrame([evaluate_pair(dataset[i], method, prior_of, synth_right) for i in bar])
     head = {"method": method, "dataset": str(data_root), "split": split if split is not None else "all"}
-    info = {"preset": dataset.meta.get("preset"), "image_size": dataset.meta.get("size"),
-            "synth_right": bool(synth_right)}
+    info = {
+        "preset": dataset.meta.get("preset"),
+        "image_size": dataset.meta.get("size"),
+        "synth_right": bool(synth_right),
+    }
     return {**head, **metrics_of(predictions, method), **info}, predictions
 
 
@@ -239,10 +262,15 @@ def evaluate_geometric(
 ) -> tuple[dict[str, Any], pd.DataFrame]:
     """The ``geometric`` row: true intrinsics and baseline given, pitch, roll, tz from the ground fit alone."""
     pose = pose_fallback(data_root)
-    metrics, predictions = evaluate_refined(data_root, "geometric", geometric_prior(pose), split, synth_right,
-                                            limit, progress)
-    metrics["fallback_pose"] = {"pitch_deg": math.degrees(pose["pitch"]), "roll_deg": math.degrees(pose["roll"]),
-                                "tz": pose["tz"], "source": "train-split mean"}
+    metrics, predictions = evaluate_refined(
+        data_root, "geometric", geometric_prior(pose), split, synth_right, limit, progress
+    )
+    metrics["fallback_pose"] = {
+        "pitch_deg": math.degrees(pose["pitch"]),
+        "roll_deg": math.degrees(pose["roll"]),
+        "tz": pose["tz"],
+        "source": "train-split mean",
+    }
     return metrics, predictions
 
 
@@ -258,10 +286,12 @@ def evaluate_hybrid(
     from stereocalib.calibrator import Calibrator
 
     calibrator = Calibrator.load(checkpoint)
-    metrics, predictions = evaluate_refined(data_root, "hybrid", network_prior(calibrator), split, synth_right,
-                                            limit, progress)
-    metrics.update(checkpoint=str(checkpoint), backbone=calibrator.config.backbone,
-                   uncertainty_source=calibrator.stats.source)
+    metrics, predictions = evaluate_refined(
+        data_root, "hybrid", network_prior(calibrator), split, synth_right, limit, progress
+    )
+    metrics.update(
+        checkpoint=str(checkpoint), backbone=calibrator.config.backbone, uncertainty_source=calibrator.stats.source
+    )
     return metrics, predictions
 
 
@@ -272,8 +302,13 @@ def metrics_markdown(metrics: dict[str, Any]) -> str:
     name = metrics.get("method", "method")
     row = {name: metrics}
     parts = [f"# {name} on {metrics.get('dataset')} ({metrics.get('split')}, n = {metrics.get('n')})\n"]
-    for key, title in (("nmae", "NMAE"), ("mae", "MAE (px, m; angles in degrees)"), ("median_ae", "Median error"),
-                       ("hfov_acc", "HFoV accuracy (fraction within t degrees)"), ("auc", "HFoV AUC")):
+    for key, title in (
+        ("nmae", "NMAE"),
+        ("mae", "MAE (px, m; angles in degrees)"),
+        ("median_ae", "Median error"),
+        ("hfov_acc", "HFoV accuracy (fraction within t degrees)"),
+        ("auc", "HFoV AUC"),
+    ):
         parts += [f"\n## {title}\n\n", metrics_table_markdown(row, None, key)]
     return "".join(parts)
 
@@ -298,11 +333,22 @@ def register_evaluate_options(parser: argparse.ArgumentParser) -> None:
     """Add ``--method``, ``--synth-right`` and ``--limit`` to ``evaluate``, each unless the parser has it already
     (its own ``--method`` then selects these methods by the names geometric and hybrid)."""
     options = (
-        (("--method",), {"default": None, "help": "geometric (true intrinsics and baseline given, pose from the "
-                                                  "ground plane) or hybrid (the checkpoint's prediction refined "
-                                                  "by the pair's geometry)"}),
-        (("--synth-right",), {"action": "store_true", "help": "replace each right view by one synthesised from "
-                                                              "the left image and its ground-truth disparity"}),
+        (
+            ("--method",),
+            {
+                "default": None,
+                "help": "geometric (true intrinsics and baseline given, pose from the "
+                "ground plane) or hybrid (the checkpoint's prediction refined "
+                "by the pair's geometry)",
+            },
+        ),
+        (
+            ("--synth-right",),
+            {
+                "action": "store_true",
+                "help": "replace each right view by one synthesised from the left image and its ground-truth disparity",
+            },
+        ),
         (("--limit",), {"type": int, "default": None, "help": "evaluate only the first N pairs of the split"}),
     )
     for flags, kwargs in options:
@@ -320,8 +366,12 @@ def run_refined(args: argparse.Namespace) -> int | None:
     if method not in METHODS:
         return None
     split = getattr(args, "split", None) or "test"
-    options = {"split": None if split == "all" else split, "synth_right": bool(getattr(args, "synth_right", False)),
-               "limit": getattr(args, "limit", None), "progress": not getattr(args, "quiet", False)}
+    options = {
+        "split": None if split == "all" else split,
+        "synth_right": bool(getattr(args, "synth_right", False)),
+        "limit": getattr(args, "limit", None),
+        "progress": not getattr(args, "quiet", False),
+    }
     if method == "hybrid":
         checkpoint = getattr(args, "checkpoint", None)
         if not checkpoint:
@@ -341,6 +391,8 @@ def summary_line(metrics: dict[str, Any]) -> str:
     def fmt(x: float | None, scale: float = 1.0) -> str:
         return "-" if x is None else f"{x * scale:.2f}"
 
-    return (f"{metrics['method']} on {metrics['dataset']} [{metrics['split']}], {metrics['n']} pairs: pitch median "
-            f"{fmt(med['pitch'])} / mean {fmt(mean['pitch'])} deg, height median {fmt(med['tz'], 100)} / mean "
-            f"{fmt(mean['tz'], 100)} cm; {metrics['refine']['n_fallback']} fell back to the prior")
+    return (
+        f"{metrics['method']} on {metrics['dataset']} [{metrics['split']}], {metrics['n']} pairs: pitch median "
+        f"{fmt(med['pitch'])} / mean {fmt(mean['pitch'])} deg, height median {fmt(med['tz'], 100)} / mean "
+        f"{fmt(mean['tz'], 100)} cm; {metrics['refine']['n_fallback']} fell back to the prior"
+    )

@@ -106,8 +106,15 @@ def adapt_first_conv(conv: nn.Conv2d, in_channels: int) -> nn.Conv2d:
     if rem:
         raise ValueError(f"cannot adapt a {conv.in_channels}-channel conv to {in_channels} channels")
     new = nn.Conv2d(
-        in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding, conv.dilation, conv.groups,
-        conv.bias is not None, conv.padding_mode,
+        in_channels,
+        conv.out_channels,
+        conv.kernel_size,
+        conv.stride,
+        conv.padding,
+        conv.dilation,
+        conv.groups,
+        conv.bias is not None,
+        conv.padding_mode,
     )
     with torch.no_grad():
         new.weight.copy_(conv.weight.repeat(1, reps, 1, 1) / reps)
@@ -166,7 +173,8 @@ def _mobilenet(large: bool) -> Callable[[int, bool], Backbone]:
         from torchvision import models
 
         fn, weights = (
-            (models.mobilenet_v3_large, models.MobileNet_V3_Large_Weights.IMAGENET1K_V1) if large
+            (models.mobilenet_v3_large, models.MobileNet_V3_Large_Weights.IMAGENET1K_V1)
+            if large
             else (models.mobilenet_v3_small, models.MobileNet_V3_Small_Weights.IMAGENET1K_V1)
         )
         net = fn(weights=None)

@@ -50,8 +50,16 @@ class CalibrationNet(nn.Module):
     """
 
     def __init__(
-        self, arch: str = "mn", backbone: str = "small", *, pretrained: bool = False, shared: bool = False,
-        outputs: Sequence[str] = OUTPUTS, loss: str = "cpl-a", min_disparity: float = 1e-3, head: str = "mlp",
+        self,
+        arch: str = "mn",
+        backbone: str = "small",
+        *,
+        pretrained: bool = False,
+        shared: bool = False,
+        outputs: Sequence[str] = OUTPUTS,
+        loss: str = "cpl-a",
+        min_disparity: float = 1e-3,
+        head: str = "mlp",
     ) -> None:
         super().__init__()
         if arch not in ARCHS:

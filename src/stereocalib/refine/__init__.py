@@ -14,6 +14,15 @@ from stereocalib.refine.refiner import RefineResult, disparity_proxy, refine
 from stereocalib.refine.stereo import compute_disparity
 
 __all__ = [
-    "GroundEstimate", "RefineResult", "RelativePose", "compute_disparity", "disparity_proxy",
-    "estimate_relative_pose", "fit_ground", "fuse", "fuse_many", "pose_from_matches", "refine",
+    "GroundEstimate",
+    "RefineResult",
+    "RelativePose",
+    "compute_disparity",
+    "disparity_proxy",
+    "estimate_relative_pose",
+    "fit_ground",
+    "fuse",
+    "fuse_many",
+    "pose_from_matches",
+    "refine",
 ]

@@ -54,8 +54,9 @@ class RelativePose:
 
 
 def _rectified(baseline: float, n_matches: int, n_inliers: int, reason: str) -> RelativePose:
-    return RelativePose(0.0, 0.0, 0.0, np.eye(3), np.array([0.0, -baseline, 0.0]), n_matches, n_inliers,
-                        reliable=False, reason=reason)
+    return RelativePose(
+        0.0, 0.0, 0.0, np.eye(3), np.array([0.0, -baseline, 0.0]), n_matches, n_inliers, reliable=False, reason=reason
+    )
 
 
 def _normalised(pts: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -81,8 +82,9 @@ def pose_from_matches(
     focal = float(np.mean([K_left[0, 0], K_left[1, 1], K_right[0, 0], K_right[1, 1]]))
     # USAC_ACCURATE: RANSAC with local optimisation of the model on its inliers (plain RANSAC returns a
     # 5-point minimal solution, degrees off with 0.3 px noise).
-    E, mask = cv2.findEssentialMat(x1, x2, np.eye(3), method=cv2.USAC_ACCURATE, prob=0.9999,
-                                   threshold=threshold_px / focal)
+    E, mask = cv2.findEssentialMat(
+        x1, x2, np.eye(3), method=cv2.USAC_ACCURATE, prob=0.9999, threshold=threshold_px / focal
+    )
     if E is None:
         return _rectified(baseline, n, 0, "essential matrix RANSAC found no solution")
     E = E[:3]  # several solutions come stacked (3k x 3); take the best one
@@ -90,8 +92,7 @@ def pose_from_matches(
     n_inliers, R, t, mask, _ = cv2.recoverPose(E, x1, x2, np.eye(3), distanceThresh=1e9, mask=mask)
     n_inliers = int(n_inliers)
     if n_inliers < min_inliers:
-        return _rectified(baseline, n, n_inliers, f"too few essential-matrix inliers ({n_inliers} < "
-                          f"{min_inliers})")
+        return _rectified(baseline, n, n_inliers, f"too few essential-matrix inliers ({n_inliers} < {min_inliers})")
     R_rel = M.T @ R.T @ M
     centre = M.T @ (-R.T @ t.ravel())
     translation = baseline * centre / np.linalg.norm(centre)
@@ -102,12 +103,21 @@ def pose_from_matches(
     lines2, lines1 = h1 @ E.T, h2 @ E
     dist = np.abs(np.sum(h2 * lines2, axis=1)) * (1 / np.hypot(*lines2[:, :2].T) + 1 / np.hypot(*lines1[:, :2].T))
     sigma = float(np.sqrt(np.mean(dist**2)) / 2.0 / math.sqrt(n_inliers))
-    return RelativePose(*euler_from_rotation(R_rel), rotation=R_rel, translation=translation, n_matches=n,
-                        n_inliers=n_inliers, reliable=True, reason="", sigma_angle=sigma)
+    return RelativePose(
+        *euler_from_rotation(R_rel),
+        rotation=R_rel,
+        translation=translation,
+        n_matches=n,
+        n_inliers=n_inliers,
+        reliable=True,
+        reason="",
+        sigma_angle=sigma,
+    )
 
 
-def match_features(left, right, *, method: str = "sift", ratio: float = 0.75,
-                   max_features: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+def match_features(
+    left, right, *, method: str = "sift", ratio: float = 0.75, max_features: int = 4000
+) -> tuple[np.ndarray, np.ndarray]:
     """Matched keypoints (N, 2) (u, v) px in left and right: SIFT or ORB, Lowe's ratio test."""
     grey = [as_uint8(im) for im in (left, right)]
     grey = [g if g.ndim == 2 else cv2.cvtColor(g, cv2.COLOR_RGB2GRAY) for g in grey]
@@ -130,10 +140,18 @@ def match_features(left, right, *, method: str = "sift", ratio: float = 0.75,
     return pts1, pts2
 
 
-def estimate_relative_pose(left, right, rig: StereoRig, *, K_right: np.ndarray | None = None,
-                           method: str = "sift", threshold_px: float = 1.0,
-                           min_inliers: int = 15) -> RelativePose:
+def estimate_relative_pose(
+    left,
+    right,
+    rig: StereoRig,
+    *,
+    K_right: np.ndarray | None = None,
+    method: str = "sift",
+    threshold_px: float = 1.0,
+    min_inliers: int = 15,
+) -> RelativePose:
     """The right camera's pose from an unrectified pair, with ``rig``'s intrinsics and baseline (scale)."""
     pts1, pts2 = match_features(left, right, method=method)
-    return pose_from_matches(pts1, pts2, rig.intrinsic_matrix(), K_right, rig.baseline,
-                             threshold_px=threshold_px, min_inliers=min_inliers)
+    return pose_from_matches(
+        pts1, pts2, rig.intrinsic_matrix(), K_right, rig.baseline, threshold_px=threshold_px, min_inliers=min_inliers
+    )

@@ -40,8 +40,10 @@ def fuse_many(
 
 
 def fuse(
-    prior: Mapping[str, float], prior_sigma: Mapping[str, float],
-    geometric: Mapping[str, float], geometric_sigma: Mapping[str, float],
+    prior: Mapping[str, float],
+    prior_sigma: Mapping[str, float],
+    geometric: Mapping[str, float],
+    geometric_sigma: Mapping[str, float],
 ) -> tuple[dict[str, float], dict[str, float]]:
     """Fuse a prior (e.g. the network's) with a geometric estimate; parameters of either are returned."""
     return fuse_many([prior, geometric], [prior_sigma, geometric_sigma])

@@ -144,8 +144,11 @@ def fit_ground(
     valid = np.isfinite(d) & (d > 0)
     n_points = int(valid.sum())
     if n_points < min_points:
-        return _fallback(rig, f"too few valid disparities below the horizon ({n_points} < "
-                         f"{min_points}): no textured ground visible", n_points=n_points)
+        return _fallback(
+            rig,
+            f"too few valid disparities below the horizon ({n_points} < {min_points}): no textured ground visible",
+            n_points=n_points,
+        )
     a = (uu[valid] - u0) / fx
     c = (vv[valid] - v0) / fy
     dv = d[valid]
@@ -161,8 +164,9 @@ def fit_ground(
     normals, heights = plane_from_coefficients(k, fx, b)
     upright = (normals @ up0 >= cos_tilt) & (heights > 0) & (heights <= max_height)
     if not upright.any():
-        return _fallback(rig, f"no plane within {max_tilt_deg:g} deg of the upright prior: no ground visible",
-                         n_points=n_points)
+        return _fallback(
+            rig, f"no plane within {max_tilt_deg:g} deg of the upright prior: no ground visible", n_points=n_points
+        )
     k = k[upright]
     scores = _inlier_mask(k, A[sub], dv[sub], tol_px, tol_rel).sum(axis=1)
     best = k[int(np.argmax(scores))]
@@ -178,15 +182,22 @@ def fit_ground(
     n_inliers = int(inl.sum())
     ratio = n_inliers / n_points
     if n_inliers < max(min_inliers, 4) or np.linalg.matrix_rank(A[inl]) < 3:
-        return _fallback(rig, f"too few ground inliers ({n_inliers}, need {min_inliers} not on one line)",
-                         n_points=n_points, n_inliers=n_inliers, inlier_ratio=ratio)
+        return _fallback(
+            rig,
+            f"too few ground inliers ({n_inliers}, need {min_inliers} not on one line)",
+            n_points=n_points,
+            n_inliers=n_inliers,
+            inlier_ratio=ratio,
+        )
 
     normal, height = plane_from_coefficients(best, fx, b)
     pitch, roll = pose_from_normal(normal)
     res_px = dv[inl] - A[inl] @ best
     pts = (fx * b / dv[inl])[:, None] * np.stack([np.ones(n_inliers), -a[inl], -c[inl]], axis=-1)
     stats = {
-        "n_points": n_points, "n_inliers": n_inliers, "inlier_ratio": ratio,
+        "n_points": n_points,
+        "n_inliers": n_inliers,
+        "inlier_ratio": ratio,
         "residual_px": float(np.sqrt(np.mean(res_px**2))),
         "residual": float(np.sqrt(np.mean((pts @ normal + height) ** 2))),
     }
@@ -195,21 +206,27 @@ def fit_ground(
     var = float(res_px @ res_px) / max(n_inliers - 3, 1) * correlated_pixels
     cov_k = var * np.linalg.inv(A[inl].T @ A[inl])
     steps = 1e-6 * (np.abs(best) + 1.0)
-    J = np.stack([(_pose_of(best + s * e, fx, b) - _pose_of(best - s * e, fx, b)) / (2 * s)
-                  for s, e in zip(steps, np.eye(3))], axis=-1)
+    J = np.stack(
+        [(_pose_of(best + s * e, fx, b) - _pose_of(best - s * e, fx, b)) / (2 * s) for s, e in zip(steps, np.eye(3))],
+        axis=-1,
+    )
     stat = np.sqrt(np.diag(J @ cov_k @ J.T))
     sigma = {name: float(math.hypot(s, MODEL_SIGMA[name])) for name, s in zip(("pitch", "roll", "tz"), stat)}
 
     if normal @ up0 < cos_tilt or not 0 < height <= max_height:
-        return _fallback(rig, f"refitted plane leaves the upright prior or lies {height:.1f} m below the camera",
-                         **stats)
+        return _fallback(
+            rig, f"refitted plane leaves the upright prior or lies {height:.1f} m below the camera", **stats
+        )
     if ratio < min_inlier_ratio:
         return _fallback(rig, f"low ground inlier ratio ({ratio:.2f} < {min_inlier_ratio:g})", **stats)
     if sigma["pitch"] > math.radians(max_sigma_pitch_deg):
-        return _fallback(rig, f"ground fit poorly conditioned (sigma pitch {math.degrees(sigma['pitch']):.2f} "
-                         f"deg > {max_sigma_pitch_deg:g})", **stats)
+        return _fallback(
+            rig,
+            f"ground fit poorly conditioned (sigma pitch {math.degrees(sigma['pitch']):.2f} "
+            f"deg > {max_sigma_pitch_deg:g})",
+            **stats,
+        )
     mask = np.zeros((H, W), dtype=bool)
     rows, cols = vv[valid][inl], uu[valid][inl]
     mask[rows, cols] = True
-    return GroundEstimate(pitch, roll, float(height), reliable=True, reason="", sigma=sigma, inliers=mask,
-                          **stats)
+    return GroundEstimate(pitch, roll, float(height), reliable=True, reason="", sigma=sigma, inliers=mask, **stats)

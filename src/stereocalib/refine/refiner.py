@@ -48,7 +48,7 @@ def disparity_proxy(disparity: np.ndarray, u_ref: float, v_ref: float, radius: i
     centred on the reference pixel (u_ref, v_ref); NaN if the patch has no valid disparity."""
     H, W = disparity.shape
     u, v = int(round(u_ref)), int(round(v_ref))
-    patch = disparity[max(0, v - radius): min(H, v + radius + 1), max(0, u - radius): min(W, u + radius + 1)]
+    patch = disparity[max(0, v - radius) : min(H, v + radius + 1), max(0, u - radius) : min(W, u + radius + 1)]
     good = patch[np.isfinite(patch) & (patch > 0)]
     return float(np.median(good)) if good.size else math.nan
 
@@ -56,12 +56,16 @@ def disparity_proxy(disparity: np.ndarray, u_ref: float, v_ref: float, radius: i
 def _check_inputs(left, right, prior: StereoRig) -> tuple[np.ndarray, np.ndarray]:
     missing = [k for k in NEEDED if not (math.isfinite(getattr(prior, k)) and getattr(prior, k) > 0)]
     if missing:
-        raise StereocalibError(f"refine needs a prior with positive {', '.join(missing)}; pass a calibration "
-                               "or a network prediction that gives them")
+        raise StereocalibError(
+            f"refine needs a prior with positive {', '.join(missing)}; pass a calibration "
+            "or a network prediction that gives them"
+        )
     left, right = as_uint8(left), as_uint8(right)
     if left.shape != right.shape:
-        raise StereocalibError(f"left and right images differ in size ({left.shape[1]}x{left.shape[0]} vs "
-                               f"{right.shape[1]}x{right.shape[0]}); pass the two views of one pair")
+        raise StereocalibError(
+            f"left and right images differ in size ({left.shape[1]}x{left.shape[0]} vs "
+            f"{right.shape[1]}x{right.shape[0]}); pass the two views of one pair"
+        )
     return left, right
 
 
@@ -78,33 +82,53 @@ def prior_intrinsic_sigma(pitch: float, tz: float, prior: StereoRig, prior_sigma
         return s if math.isfinite(s) else 0.0
 
     c, s = math.cos(pitch), math.sin(pitch)
-    return {"pitch": math.hypot(c * c * given("v0"), s * c * given("fy")) / prior.fy,
-            "tz": abs(tz) * given("baseline") / prior.baseline}
+    return {
+        "pitch": math.hypot(c * c * given("v0"), s * c * given("fy")) / prior.fy,
+        "tz": abs(tz) * given("baseline") / prior.baseline,
+    }
 
 
-def _refine_ground(left, right, prior: StereoRig, prior_sigma: dict[str, float], ref, min_depth: float,
-                   upsample: bool | None, ground_options: dict[str, Any] | None):
+def _refine_ground(
+    left,
+    right,
+    prior: StereoRig,
+    prior_sigma: dict[str, float],
+    ref,
+    min_depth: float,
+    upsample: bool | None,
+    ground_options: dict[str, Any] | None,
+):
     """Disparity, ground fit and fusion -> (pose values, sigmas, disparity map, diagnostics, warnings)."""
     t0 = time.perf_counter()
-    disparity = compute_disparity(left, right, max_disparity=max_disparity_from_rig(prior, min_depth),
-                                  upsample=upsample)
+    disparity = compute_disparity(
+        left, right, max_disparity=max_disparity_from_rig(prior, min_depth), upsample=upsample
+    )
     t1 = time.perf_counter()
     ground = fit_ground(disparity, prior, **(ground_options or {}))
     diagnostics: dict[str, Any] = dict(
-        seconds_matching=t1 - t0, seconds_ground=time.perf_counter() - t1,
+        seconds_matching=t1 - t0,
+        seconds_ground=time.perf_counter() - t1,
         valid_fraction=float(np.isfinite(disparity).mean()),
-        ground={"reliable": ground.reliable, "reason": ground.reason, "pitch": ground.pitch, "roll": ground.roll,
-                "tz": ground.tz, "inlier_ratio": ground.inlier_ratio, "residual_m": ground.residual,
-                "residual_px": ground.residual_px, "n_points": ground.n_points, "n_inliers": ground.n_inliers,
-                "sigma": dict(ground.sigma)},
+        ground={
+            "reliable": ground.reliable,
+            "reason": ground.reason,
+            "pitch": ground.pitch,
+            "roll": ground.roll,
+            "tz": ground.tz,
+            "inlier_ratio": ground.inlier_ratio,
+            "residual_m": ground.residual,
+            "residual_px": ground.residual_px,
+            "n_points": ground.n_points,
+            "n_inliers": ground.n_inliers,
+            "sigma": dict(ground.sigma),
+        },
     )
     if ref is not None:
         diagnostics["disparity"] = disparity_proxy(disparity, *ref)
     prior_pose = {k: getattr(prior, k) for k in GROUND_PARAMS}
     if not ground.reliable:
         warning = f"ground-plane fit not used ({ground.reason}); pitch, roll and tz kept from the prior"
-        return prior_pose, {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}, disparity, diagnostics, [
-            warning]
+        return prior_pose, {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}, disparity, diagnostics, [warning]
     # The fit's sigma assumes exact intrinsics and baseline; add what the prior's uncertainty in them does.
     added = prior_intrinsic_sigma(ground.pitch, ground.tz, prior, prior_sigma)
     ground_sigma = {k: math.hypot(s, added.get(k, 0.0)) for k, s in ground.sigma.items()}
@@ -137,8 +161,13 @@ def fuse_scale(tz_fit: float, sigma_fit: float, prior: StereoRig, prior_sigma: d
     w_prior, w_geo = (prior.tz / s_tz) ** 2, 1.0 / (s_x**2 + s_rho**2)
     y = (w_prior * math.log(prior.tz) + w_geo * (x + rho)) / (w_prior + w_geo)
     baseline, tz = math.exp(x), math.exp(y)
-    return {"baseline": baseline, "sigma_baseline": baseline * s_x, "tz": tz,
-            "sigma_tz": tz * (w_prior + w_geo) ** -0.5, "ratio": tz_fit / prior.baseline}
+    return {
+        "baseline": baseline,
+        "sigma_baseline": baseline * s_x,
+        "tz": tz,
+        "sigma_tz": tz * (w_prior + w_geo) ** -0.5,
+        "ratio": tz_fit / prior.baseline,
+    }
 
 
 def refine(
@@ -172,8 +201,9 @@ def refine(
     sigma = {k: float(prior_sigma.get(k, math.nan)) for k in RIG_FIELDS}
     extra = dict(prior.extra)
     if rectified:
-        values, fused_sigma, disparity, diag, warns = _refine_ground(left, right, prior, prior_sigma, ref,
-                                                                     min_depth, upsample, ground_options)
+        values, fused_sigma, disparity, diag, warns = _refine_ground(
+            left, right, prior, prior_sigma, ref, min_depth, upsample, ground_options
+        )
         changes.update(values)
         sigma.update(fused_sigma)
         diagnostics.update(diag)
@@ -181,16 +211,27 @@ def refine(
     else:
         t0 = time.perf_counter()
         pose = estimate_relative_pose(left, right, prior, method=feature_method)
-        right_camera = {"pitch": pose.pitch, "yaw": pose.yaw, "roll": pose.roll,
-                        **dict(zip(("tx", "ty", "tz"), (float(x) for x in pose.translation)))}
-        diagnostics.update(seconds_matching=time.perf_counter() - t0, right_camera=right_camera,
-                           essential={"reliable": pose.reliable, "reason": pose.reason, "n_matches": pose.n_matches,
-                                      "n_inliers": pose.n_inliers, "sigma_angle": pose.sigma_angle})
+        right_camera = {
+            "pitch": pose.pitch,
+            "yaw": pose.yaw,
+            "roll": pose.roll,
+            **dict(zip(("tx", "ty", "tz"), (float(x) for x in pose.translation))),
+        }
+        diagnostics.update(
+            seconds_matching=time.perf_counter() - t0,
+            right_camera=right_camera,
+            essential={
+                "reliable": pose.reliable,
+                "reason": pose.reason,
+                "n_matches": pose.n_matches,
+                "n_inliers": pose.n_inliers,
+                "sigma_angle": pose.sigma_angle,
+            },
+        )
         if pose.reliable:
             extra["right_camera"] = right_camera
         else:
-            warnings.append(f"essential-matrix pose not used ({pose.reason}); the right camera is taken as "
-                            "rectified")
+            warnings.append(f"essential-matrix pose not used ({pose.reason}); the right camera is taken as rectified")
         warnings.append("pitch, roll and tz kept from the prior: the ground-plane fit needs a rectified pair")
     sigma = {k: (s if math.isfinite(s) else math.nan) for k, s in sigma.items()}
     rig = StereoRig(**{**prior.to_dict(), **changes}, extra=extra)

@@ -85,17 +85,47 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "driving": Preset(
-        name="driving", size=(224, 112), frames_per_episode=12, towns=(1, 2), rectified=True, configs=0,
-        hfov_deg=(40.0, 120.0), fy_over_fx=(0.98, 1.02), principal_offset=0.03, baseline=(0.1, 0.8),
-        tx=(0.0, 2.5), ty=(-0.5, 0.5), tz=(1.0, 2.5), pitch_deg=(-8.0, 15.0), yaw_deg=(-5.0, 5.0),
-        roll_deg=(-3.0, 3.0), frame_step_m=(3.0, 9.0), turn_probability=0.3, far_m=400.0,
+        name="driving",
+        size=(224, 112),
+        frames_per_episode=12,
+        towns=(1, 2),
+        rectified=True,
+        configs=0,
+        hfov_deg=(40.0, 120.0),
+        fy_over_fx=(0.98, 1.02),
+        principal_offset=0.03,
+        baseline=(0.1, 0.8),
+        tx=(0.0, 2.5),
+        ty=(-0.5, 0.5),
+        tz=(1.0, 2.5),
+        pitch_deg=(-8.0, 15.0),
+        yaw_deg=(-5.0, 5.0),
+        roll_deg=(-3.0, 3.0),
+        frame_step_m=(3.0, 9.0),
+        turn_probability=0.3,
+        far_m=400.0,
     ),
     "cvgl": Preset(
-        name="cvgl", size=(112, 112), frames_per_episode=60, towns=(1, 2), rectified=False, configs=50,
+        name="cvgl",
+        size=(112, 112),
+        frames_per_episode=60,
+        towns=(1, 2),
+        rectified=False,
+        configs=50,
         hfov_deg=(2 * math.degrees(math.atan(56 / 120)), 2 * math.degrees(math.atan(56 / 15))),
-        fy_over_fx=(1.0, 1.0), principal_offset=0.0, baseline=(-168.0, 0.0), tx=(-168.0, 0.0),
-        ty=(-5.0, 5.0), tz=(-1.6, 0.4), pitch_deg=(-45.0, 15.0), yaw_deg=(0.0, 0.0), roll_deg=(0.0, 0.0),
-        frame_step_m=(2.0, 4.0), turn_probability=0.3, far_m=600.0, mount=(2.0, 0.0, 1.4, -15.0),
+        fy_over_fx=(1.0, 1.0),
+        principal_offset=0.0,
+        baseline=(-168.0, 0.0),
+        tx=(-168.0, 0.0),
+        ty=(-5.0, 5.0),
+        tz=(-1.6, 0.4),
+        pitch_deg=(-45.0, 15.0),
+        yaw_deg=(0.0, 0.0),
+        roll_deg=(0.0, 0.0),
+        frame_step_m=(2.0, 4.0),
+        turn_probability=0.3,
+        far_m=600.0,
+        mount=(2.0, 0.0, 1.4, -15.0),
         mount_origin_height=0.4,
     ),
 }
@@ -106,9 +136,7 @@ def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise StereocalibError(
-            f"unknown preset {name!r}: choose one of {', '.join(sorted(PRESETS))}"
-        ) from None
+        raise StereocalibError(f"unknown preset {name!r}: choose one of {', '.join(sorted(PRESETS))}") from None
 
 
 def rng(seed: int, *keys: int) -> np.random.Generator:
@@ -152,10 +180,10 @@ def sample_rig(preset: Preset, seed: int, episode: int, size: tuple[int, int] | 
         v0 = (H - 1) / 2 + preset.principal_offset * H * g.uniform(-1.0, 1.0)
         baseline = _uniform(g, preset.baseline)
         tx, ty, tz = (_uniform(g, r) for r in (preset.tx, preset.ty, preset.tz))
-        pitch, yaw, roll = (math.radians(_uniform(g, r)) for r in (preset.pitch_deg, preset.yaw_deg,
-                                                                    preset.roll_deg))
-        rig = StereoRig(fx=fx, fy=fy, u0=u0, v0=v0, baseline=baseline, tx=tx, ty=ty, tz=tz,
-                        pitch=pitch, yaw=yaw, roll=roll)
+        pitch, yaw, roll = (math.radians(_uniform(g, r)) for r in (preset.pitch_deg, preset.yaw_deg, preset.roll_deg))
+        rig = StereoRig(
+            fx=fx, fy=fy, u0=u0, v0=v0, baseline=baseline, tx=tx, ty=ty, tz=tz, pitch=pitch, yaw=yaw, roll=roll
+        )
         R = rig.rotation()
         t = rig.translation()
         right_t = t + R @ np.array([0.0, -baseline, 0.0])
@@ -171,6 +199,7 @@ def sample_rig(preset: Preset, seed: int, episode: int, size: tuple[int, int] | 
     left_R = StereoRig(pitch=left_pitch, yaw=0.0, roll=0.0).rotation()
     right_t = left_t + np.array([dx, -dy, dz])
     right_R = StereoRig(pitch=left_pitch - math.radians(dpitch), yaw=0.0, roll=0.0).rotation()
-    rig = StereoRig(fx=fx, fy=fy, u0=u0, v0=v0, baseline=dx, tx=dx, ty=dy, tz=dz,
-                    pitch=math.radians(dpitch), yaw=0.0, roll=0.0)
+    rig = StereoRig(
+        fx=fx, fy=fy, u0=u0, v0=v0, baseline=dx, tx=dx, ty=dy, tz=dz, pitch=math.radians(dpitch), yaw=0.0, roll=0.0
+    )
     return CameraPair(rig, fx, fy, u0, v0, left_R, left_t, right_R, right_t)

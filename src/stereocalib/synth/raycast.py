@@ -129,6 +129,8 @@ _BIG = torch.iinfo(torch.int64).max
 def take(x: Tensor, index: Tensor) -> Tensor:
     """x[index] along dim 0 (``index_select``: much faster than advanced indexing on the CPU)."""
     return torch.index_select(x, 0, index)
+
+
 #: Depth tiers [m] of the base pass: nearer solids are cast first, then a farther solid is tested in a tile
 #: only if some ray of that tile has nothing nearer than the solid's nearest depth.
 TIERS = (0.0, 10.0, 25.0, 60.0, 150.0, math.inf)
@@ -156,8 +158,15 @@ class View:
         px = np.stack([np.ceil(rects[:, 0] - eps), np.floor(rects[:, 1] + eps)], 1)
         py = np.stack([np.ceil(rects[:, 2] - eps), np.floor(rects[:, 3] + eps)], 1)
         with np.errstate(invalid="ignore"):
-            visible = ((np.linalg.norm(near_pt, axis=1) < far) & (px[:, 1] >= 0) & (px[:, 0] <= W - 1)
-                       & (py[:, 1] >= 0) & (py[:, 0] <= H - 1) & (px[:, 0] <= px[:, 1]) & (py[:, 0] <= py[:, 1]))
+            visible = (
+                (np.linalg.norm(near_pt, axis=1) < far)
+                & (px[:, 1] >= 0)
+                & (px[:, 0] <= W - 1)
+                & (py[:, 1] >= 0)
+                & (py[:, 0] <= H - 1)
+                & (px[:, 0] <= px[:, 1])
+                & (py[:, 0] <= py[:, 1])
+            )
         self.ids = np.flatnonzero(visible)
         self.zmin = zmin
         self.ntx, self.nty = -(-W // TILE), -(-H // TILE)
@@ -172,8 +181,11 @@ class View:
     def _ground_keys(self, d: Tensor) -> Tensor:
         t_ground = self.ground_z / d[:, 2]
         ground = (d[:, 2] < 0) & (t_ground > 0)
-        return torch.where(ground, (t_ground.view(torch.int32).to(torch.int64) << _ID_BITS) | 1,
-                           torch.full((len(d),), _BIG, dtype=torch.int64))
+        return torch.where(
+            ground,
+            (t_ground.view(torch.int32).to(torch.int64) << _ID_BITS) | 1,
+            torch.full((len(d),), _BIG, dtype=torch.int64),
+        )
 
     def _nearest(self, key: Tensor, d: Tensor, prim: Tensor, ray: Tensor) -> None:
         """Lower ``key`` (per ray) with the hits of the (primitive id, ray) pairs, sorted boxes first."""
@@ -212,8 +224,12 @@ class View:
         d = self.cam.directions(u, v)
         key = self._ground_keys(d)
         flat = cand.reshape(-1)
-        sel = torch.cat([torch.nonzero((flat >= 2) & (flat < 2 + self.n_boxes))[:, 0],
-                         torch.nonzero(flat >= 2 + self.n_boxes)[:, 0]])  # boxes first, as _nearest wants
+        sel = torch.cat(
+            [
+                torch.nonzero((flat >= 2) & (flat < 2 + self.n_boxes))[:, 0],
+                torch.nonzero(flat >= 2 + self.n_boxes)[:, 0],
+            ]
+        )  # boxes first, as _nearest wants
         self._nearest(key, d, take(flat, sel) - 2, torch.div(sel, cand.shape[1], rounding_mode="floor"))
         return self._hits(key, d)
 
@@ -260,8 +276,11 @@ class View:
             # The face hit is the one the point lies on: smallest distance to a slab plane, relative to size.
             dist = torch.minimum((pt - lo).abs(), (hi - pt).abs()) / (hi - lo).clamp(min=1e-3)
             axis = dist.argmin(1)
-            sign = torch.where((pt - lo).abs().gather(1, axis[:, None])[:, 0]
-                               < (hi - pt).abs().gather(1, axis[:, None])[:, 0], -1.0, 1.0)
+            sign = torch.where(
+                (pt - lo).abs().gather(1, axis[:, None])[:, 0] < (hi - pt).abs().gather(1, axis[:, None])[:, 0],
+                -1.0,
+                1.0,
+            )
             nb = torch.zeros_like(pt)
             nb.scatter_(1, axis[:, None], sign[:, None])
             normal[i] = nb
@@ -272,8 +291,16 @@ class View:
             normal[j] = (take(point, j) - take(self.centre, q)) / take(self.radius, q)[:, None]
         return normal
 
-    def sunlit(self, rel: Tensor, normal: Tensor, prim: Tensor, depth: Tensor, sun_dir: np.ndarray,
-               cells: int = 96, within: float = 80.0) -> Tensor:
+    def sunlit(
+        self,
+        rel: Tensor,
+        normal: Tensor,
+        prim: Tensor,
+        depth: Tensor,
+        sun_dir: np.ndarray,
+        cells: int = 96,
+        within: float = 80.0,
+    ) -> Tensor:
         """1.0 where the sun reaches a hit point (shadow ray towards ``sun_dir`` blocked by nothing), else 0.
 
         Hits are given by their points relative to this view's camera centre ``rel`` (N, 3), normals,
@@ -296,12 +323,22 @@ class View:
         ab = origin @ torch.as_tensor(basis, dtype=torch.float32)
         lo_ab, hi_ab = ab.amin(0).numpy().astype(np.float64), ab.amax(0).numpy().astype(np.float64)
         cell = np.maximum((hi_ab - lo_ab) / cells, 0.05)
-        cab = torch.floor((ab - torch.as_tensor(lo_ab, dtype=torch.float32))
-                          / torch.as_tensor(cell, dtype=torch.float32)).to(torch.int64).clamp(0, cells - 1)
+        cab = (
+            torch.floor((ab - torch.as_tensor(lo_ab, dtype=torch.float32)) / torch.as_tensor(cell, dtype=torch.float32))
+            .to(torch.int64)
+            .clamp(0, cells - 1)
+        )
         tile = cab[:, 1] * cells + cab[:, 0]
         solids = _box_corners(*self._solids) @ basis  # (K, 8, 2)
-        rect = np.concatenate([solids[..., 0].min(1, keepdims=True), solids[..., 0].max(1, keepdims=True),
-                               solids[..., 1].min(1, keepdims=True), solids[..., 1].max(1, keepdims=True)], 1)
+        rect = np.concatenate(
+            [
+                solids[..., 0].min(1, keepdims=True),
+                solids[..., 0].max(1, keepdims=True),
+                solids[..., 1].min(1, keepdims=True),
+                solids[..., 1].max(1, keepdims=True),
+            ],
+            1,
+        )
         ca = np.floor((rect[:, :2] - lo_ab[0]) / cell[0]).astype(np.int64)
         cb = np.floor((rect[:, 2:] - lo_ab[1]) / cell[1]).astype(np.int64)
         keep = (ca[:, 1] >= 0) & (ca[:, 0] < cells) & (cb[:, 1] >= 0) & (cb[:, 0] < cells)

@@ -95,11 +95,13 @@ class _Shader:
         self.style = TOWNS[ep.town]
         nb, ns = len(prims.boxes), len(prims.spheres)
         f32 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
-        self.mat = torch.cat([torch.tensor([SKY, GROUND]), torch.as_tensor(prims.box_mat),
-                              torch.full((ns,), FOLIAGE)])
+        self.mat = torch.cat([torch.tensor([SKY, GROUND]), torch.as_tensor(prims.box_mat), torch.full((ns,), FOLIAGE)])
         self.color = f32(np.concatenate([np.zeros((2, 3)), prims.box_color, prims.sphere_color]))
-        self.param = f32(np.concatenate([np.zeros((2, prims.box_param.shape[1])), prims.box_param,
-                                         np.zeros((ns, prims.box_param.shape[1]))]))
+        self.param = f32(
+            np.concatenate(
+                [np.zeros((2, prims.box_param.shape[1])), prims.box_param, np.zeros((ns, prims.box_param.shape[1]))]
+            )
+        )
         self.top = f32(np.concatenate([np.zeros(2), prims.boxes[:, 5], prims.spheres[:, 2] + prims.spheres[:, 3]]))
         assert len(self.mat) == 2 + nb + ns
         env = ep.env
@@ -125,8 +127,17 @@ class _Shader:
         """Linear RGB (N, 3) of hits; ``shadow`` (N,) in [0, 1] multiplies the sun (None: no shadows)."""
         pid = hits.prim
         mat = take(self.mat, pid)
-        alb = textures.albedo(mat, hits.point, hits.normal, take(self.color, pid), take(self.param, pid),
-                              take(self.top, pid), pid, self.ep.layout, self.style)
+        alb = textures.albedo(
+            mat,
+            hits.point,
+            hits.normal,
+            take(self.color, pid),
+            take(self.param, pid),
+            take(self.top, pid),
+            pid,
+            self.ep.layout,
+            self.style,
+        )
         n = hits.normal
         ndl = (n @ self.sun_dir).clamp(min=0.0)
         if shadow is not None:
@@ -171,21 +182,22 @@ def _bilinear(img: Tensor, u: Tensor, v: Tensor) -> Tensor:
     return torch.lerp(torch.lerp(a, b, wx), torch.lerp(c, d, wx), wy)
 
 
-def _render_pair(views: Sequence[View], shader: _Shader, sun_dir: np.ndarray | None, antialias: int
-                 ) -> list[tuple[Tensor, Hits]]:
+def _render_pair(
+    views: Sequence[View], shader: _Shader, sun_dir: np.ndarray | None, antialias: int
+) -> list[tuple[Tensor, Hits]]:
     """Render the cameras of ``views`` (same image size): a ray per pixel centre, then adaptive
     supersampling of edge pixels; shading batched over the views. Returns per view ((H, W, 3) linear RGB,
     the pixel-centre hits)."""
     W, H = views[0].cam.width, views[0].cam.height
-    v, u = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32),
-                          indexing="ij")
+    v, u = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32), indexing="ij")
     u, v = u.reshape(-1), v.reshape(-1)
     base = [view.cast(u, v) for view in views]
     allb = _cat(base)
     shadow = None
     if sun_dir is not None:
-        shift = torch.cat([torch.as_tensor(view.cam.C - views[0].cam.C, dtype=torch.float32).expand(H * W, 3)
-                           for view in views])
+        shift = torch.cat(
+            [torch.as_tensor(view.cam.C - views[0].cam.C, dtype=torch.float32).expand(H * W, 3) for view in views]
+        )
         shadow = views[0].sunlit(allb.rel + shift, allb.normal, allb.prim, allb.t, sun_dir)
     rgb = shader.shade(allb, shadow).reshape(len(views), H * W, 3)
     if antialias < 2:
@@ -199,19 +211,29 @@ def _render_pair(views: Sequence[View], shader: _Shader, sun_dir: np.ndarray | N
         ep = torch.nonzero(_edges(img.reshape(H, W, 3), ids).reshape(-1))[:, 0]
         near = F.pad(ids[None, None].to(torch.float64), (1, 1, 1, 1), mode="replicate")
         cand = _unique_rows(F.unfold(near, 3)[0].T.to(torch.int64)[ep])  # the 3x3 neighbourhood's primitives
-        subs.append(view.cast_candidates((u[ep][:, None] + ox).reshape(-1), (v[ep][:, None] + oy).reshape(-1),
-                                         cand.repeat_interleave(k, 0)))
+        subs.append(
+            view.cast_candidates(
+                (u[ep][:, None] + ox).reshape(-1), (v[ep][:, None] + oy).reshape(-1), cand.repeat_interleave(k, 0)
+            )
+        )
         pixels.append(ep)
     sub_shadow = None
     if shadow is not None:  # shadow rays only at pixel centres; sub-pixel rays interpolate them
-        sub_shadow = torch.cat([
-            _bilinear(shadow[i * H * W:(i + 1) * H * W].reshape(H, W), (u[ep][:, None] + ox).reshape(-1),
-                      (v[ep][:, None] + oy).reshape(-1)) for i, ep in enumerate(pixels)])
+        sub_shadow = torch.cat(
+            [
+                _bilinear(
+                    shadow[i * H * W : (i + 1) * H * W].reshape(H, W),
+                    (u[ep][:, None] + ox).reshape(-1),
+                    (v[ep][:, None] + oy).reshape(-1),
+                )
+                for i, ep in enumerate(pixels)
+            ]
+        )
     sub_rgb = shader.shade(_cat(subs), sub_shadow).reshape(-1, k, 3).mean(1)
     out, start = [], 0
     for img, hits, ep in zip(rgb, base, pixels):
         img = img.clone()
-        img[ep] = sub_rgb[start:start + len(ep)]
+        img[ep] = sub_rgb[start : start + len(ep)]
         start += len(ep)
         out.append((img.reshape(H, W, 3), hits))
     return out
@@ -226,8 +248,9 @@ def _sensor(img: Tensor, g: np.random.Generator, gain: float, wb: np.ndarray, si
     return (x.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).numpy()
 
 
-def render_sample(preset: str, seed: int, index: int, size: tuple[int, int] | None = None,
-                  antialias: int = 2, shadows: bool = True) -> RenderedSample:
+def render_sample(
+    preset: str, seed: int, index: int, size: tuple[int, int] | None = None, antialias: int = 2, shadows: bool = True
+) -> RenderedSample:
     """Render sample ``index`` of ``seed`` (see the module docstring for what is drawn from which seed)."""
     pr = get_preset(preset)
     W, H = size or pr.size
@@ -243,13 +266,15 @@ def render_sample(preset: str, seed: int, index: int, size: tuple[int, int] | No
     origin = np.array([x, y, 0.0])
     cams = []
     for R, t in ((pair.left_R, pair.left_t), (pair.right_R, pair.right_t)):
-        cams.append(Camera(R=Rw @ R, C=origin + Rw @ t, fx=pair.fx, fy=pair.fy, u0=pair.u0, v0=pair.v0,
-                           width=W, height=H))
+        cams.append(
+            Camera(R=Rw @ R, C=origin + Rw @ t, fx=pair.fx, fy=pair.fy, u0=pair.u0, v0=pair.v0, width=W, height=H)
+        )
     prims = frame_prims(ep, frame, np.stack([c.C for c in cams]))
     shader = _Shader(ep, prims)
     sun_dir = ep.env.sun_dir if shadows else None
-    (left_lin, left_hits), (right_lin, _) = _render_pair([View(prims, cam, pr.far_m) for cam in cams], shader,
-                                                         sun_dir, antialias)
+    (left_lin, left_hits), (right_lin, _) = _render_pair(
+        [View(prims, cam, pr.far_m) for cam in cams], shader, sun_dir, antialias
+    )
 
     gs = rng(seed, episode, frame, STREAM_SENSOR)
     gain = math.exp(gs.normal(0.0, 0.12))
@@ -266,13 +291,24 @@ def render_sample(preset: str, seed: int, index: int, size: tuple[int, int] | No
         cand = np.flatnonzero((disparity > 0).reshape(-1))
     pick = int(cand[gf.integers(len(cand))]) if len(cand) else 0
     v_ref, u_ref = divmod(pick, W)
-    return RenderedSample(left=left, right=right, disparity=disparity, rig=pair.rig, u_ref=float(u_ref),
-                          v_ref=float(v_ref), d_ref=float(disparity[v_ref, u_ref]), episode=episode,
-                          frame=frame, town=ep.town, config=pr.config_of(episode))
+    return RenderedSample(
+        left=left,
+        right=right,
+        disparity=disparity,
+        rig=pair.rig,
+        u_ref=float(u_ref),
+        v_ref=float(v_ref),
+        d_ref=float(disparity[v_ref, u_ref]),
+        episode=episode,
+        frame=frame,
+        town=ep.town,
+        config=pr.config_of(episode),
+    )
 
 
-def render_samples(preset: str, seed: int, indices: Sequence[int], size: tuple[int, int] | None = None,
-                   antialias: int = 2) -> list[RenderedSample]:
+def render_samples(
+    preset: str, seed: int, indices: Sequence[int], size: tuple[int, int] | None = None, antialias: int = 2
+) -> list[RenderedSample]:
     """Render the samples ``indices`` of ``seed`` at ``size`` (W, H; default the preset's), one at a time."""
     get_preset(preset)
     if antialias < 1:

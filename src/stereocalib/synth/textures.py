@@ -100,7 +100,8 @@ def ground_albedo(p: Tensor, layout: Layout, style: TownStyle) -> Tensor:
     if layout.lanes >= 4:
         white |= main & dash & _stripe(y.abs() - layout.lane_w, 0.06)
     zebra = (dxj.abs() > layout.cross_half + layout.sidewalk + 0.5) & (
-        dxj.abs() < layout.cross_half + layout.sidewalk + 3.5)
+        dxj.abs() < layout.cross_half + layout.sidewalk + 3.5
+    )
     white |= on_main & zebra & (y.abs() < lanes_half) & (torch.remainder(y, 1.2) < 0.6)
     off_main = y.abs() > layout.road_half + layout.sidewalk
     white |= on_cross & off_main & _stripe(dxj, 0.06) & (torch.remainder(y, 9.0) < 3.0)
@@ -154,8 +155,17 @@ def _facade(p: Tensor, n: Tensor, color: Tensor, prm: Tensor, top: Tensor, seed:
     return torch.where(roof[:, None], torch.tensor([0.10, 0.10, 0.11]) * (0.8 + 0.4 * n_big)[:, None], out)
 
 
-def albedo(mat: Tensor, p: Tensor, n: Tensor, color: Tensor, prm: Tensor, top: Tensor, pid: Tensor,
-           layout: Layout, style: TownStyle) -> Tensor:
+def albedo(
+    mat: Tensor,
+    p: Tensor,
+    n: Tensor,
+    color: Tensor,
+    prm: Tensor,
+    top: Tensor,
+    pid: Tensor,
+    layout: Layout,
+    style: TownStyle,
+) -> Tensor:
     """Albedo (N, 3) of hits with material ids ``mat``, world points p, normals n, primitive colour and
     parameters (per hit), primitive top height ``top`` and primitive id ``pid`` (per-object variation)."""
     order = torch.argsort(mat, stable=True)
@@ -170,8 +180,9 @@ def albedo(mat: Tensor, p: Tensor, n: Tensor, color: Tensor, prm: Tensor, top: T
     return out
 
 
-def _material(m: int, p: Tensor, n: Tensor, color: Tensor, prm: Tensor, top: Tensor, pid: Tensor,
-              layout: Layout, style: TownStyle) -> Tensor:
+def _material(
+    m: int, p: Tensor, n: Tensor, color: Tensor, prm: Tensor, top: Tensor, pid: Tensor, layout: Layout, style: TownStyle
+) -> Tensor:
     """Albedo of hits that all have material ``m``."""
     if m == GROUND:
         return ground_albedo(p, layout, style)

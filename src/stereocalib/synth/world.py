@@ -54,20 +54,59 @@ class TownStyle:
 
 TOWNS: dict[int, TownStyle] = {
     1: TownStyle(
-        lanes=2, lane_w=(3.0, 3.6), parking_prob=0.85, sidewalk=(2.5, 4.0), block=(45.0, 75.0),
-        floors=(2, 4), floor_h=(3.0, 3.5), width=(6.0, 15.0), depth=(9.0, 15.0), setback=(0.0, 1.5),
-        facades=((0.42, 0.16, 0.09), (0.50, 0.24, 0.13), (0.62, 0.52, 0.36), (0.70, 0.62, 0.46),
-                 (0.55, 0.33, 0.22), (0.66, 0.58, 0.52), (0.36, 0.20, 0.14)),
-        facade_styles=(0, 0, 1), tree_spacing=(8.0, 14.0), crown=(1.6, 2.6), light_spacing=(22.0, 32.0),
-        light_h=(4.5, 6.0), double_yellow=False, ground=(0.20, 0.30, 0.10),
+        lanes=2,
+        lane_w=(3.0, 3.6),
+        parking_prob=0.85,
+        sidewalk=(2.5, 4.0),
+        block=(45.0, 75.0),
+        floors=(2, 4),
+        floor_h=(3.0, 3.5),
+        width=(6.0, 15.0),
+        depth=(9.0, 15.0),
+        setback=(0.0, 1.5),
+        facades=(
+            (0.42, 0.16, 0.09),
+            (0.50, 0.24, 0.13),
+            (0.62, 0.52, 0.36),
+            (0.70, 0.62, 0.46),
+            (0.55, 0.33, 0.22),
+            (0.66, 0.58, 0.52),
+            (0.36, 0.20, 0.14),
+        ),
+        facade_styles=(0, 0, 1),
+        tree_spacing=(8.0, 14.0),
+        crown=(1.6, 2.6),
+        light_spacing=(22.0, 32.0),
+        light_h=(4.5, 6.0),
+        double_yellow=False,
+        ground=(0.20, 0.30, 0.10),
     ),
     2: TownStyle(
-        lanes=4, lane_w=(3.2, 3.7), parking_prob=0.3, sidewalk=(3.0, 5.0), block=(60.0, 100.0),
-        floors=(3, 12), floor_h=(3.3, 4.0), width=(12.0, 28.0), depth=(12.0, 22.0), setback=(0.5, 4.0),
-        facades=((0.55, 0.56, 0.58), (0.70, 0.70, 0.68), (0.38, 0.42, 0.48), (0.62, 0.58, 0.50),
-                 (0.80, 0.80, 0.78), (0.30, 0.33, 0.36)),
-        facade_styles=(2, 2, 1), tree_spacing=(18.0, 30.0), crown=(1.1, 1.8), light_spacing=(28.0, 40.0),
-        light_h=(7.5, 9.5), double_yellow=True, ground=(0.28, 0.27, 0.24),
+        lanes=4,
+        lane_w=(3.2, 3.7),
+        parking_prob=0.3,
+        sidewalk=(3.0, 5.0),
+        block=(60.0, 100.0),
+        floors=(3, 12),
+        floor_h=(3.3, 4.0),
+        width=(12.0, 28.0),
+        depth=(12.0, 22.0),
+        setback=(0.5, 4.0),
+        facades=(
+            (0.55, 0.56, 0.58),
+            (0.70, 0.70, 0.68),
+            (0.38, 0.42, 0.48),
+            (0.62, 0.58, 0.50),
+            (0.80, 0.80, 0.78),
+            (0.30, 0.33, 0.36),
+        ),
+        facade_styles=(2, 2, 1),
+        tree_spacing=(18.0, 30.0),
+        crown=(1.1, 1.8),
+        light_spacing=(28.0, 40.0),
+        light_h=(7.5, 9.5),
+        double_yellow=True,
+        ground=(0.28, 0.27, 0.24),
     ),
 }
 
@@ -107,8 +146,9 @@ class Prims:
 
     def select(self, keep_boxes: np.ndarray, keep_spheres: np.ndarray) -> Prims:
         b, s = keep_boxes, keep_spheres
-        return Prims(self.boxes[b], self.box_mat[b], self.box_color[b], self.box_param[b], self.spheres[s],
-                     self.sphere_color[s])
+        return Prims(
+            self.boxes[b], self.box_mat[b], self.box_color[b], self.box_param[b], self.spheres[s], self.sphere_color[s]
+        )
 
     def near(self, points: np.ndarray, small_m: float) -> Prims:
         """Level of detail: drop small objects (all but buildings and sidewalks) farther than ``small_m`` from
@@ -168,8 +208,14 @@ class _Builder:
 
     def prims(self) -> Prims:
         f = lambda x, w: np.asarray(x, np.float64).reshape(-1, w)  # noqa: E731
-        return Prims(f(self.boxes, 6), np.asarray(self.mats, np.int64), f(self.colors, 3),
-                     f(self.params, N_PARAM), f(self.spheres, 4), f(self.sphere_colors, 3))
+        return Prims(
+            f(self.boxes, 6),
+            np.asarray(self.mats, np.int64),
+            f(self.colors, 3),
+            f(self.params, N_PARAM),
+            f(self.spheres, 4),
+            f(self.sphere_colors, 3),
+        )
 
 
 @dataclass
@@ -239,8 +285,17 @@ class Episode:
     env: Environment
 
 
-def _frontage(b: _Builder, g: np.random.Generator, st: TownStyle, along_x: bool, line: float, side: int,
-              a0: float, a1: float, across: float = 0.0) -> None:
+def _frontage(
+    b: _Builder,
+    g: np.random.Generator,
+    st: TownStyle,
+    along_x: bool,
+    line: float,
+    side: int,
+    a0: float,
+    a1: float,
+    across: float = 0.0,
+) -> None:
     """Fill [a0, a1] along a street with buildings whose fronts stand ``line`` (+ setback) from its axis.
 
     Main street (along_x): the axis is y = 0 and ``side`` picks y > 0 or y < 0. Side street (not along_x): the
@@ -258,28 +313,44 @@ def _frontage(b: _Builder, g: np.random.Generator, st: TownStyle, along_x: bool,
         base = np.array(st.facades[int(g.integers(len(st.facades)))]) * g.uniform(0.85, 1.15, 3)
         glass = (0.04, 0.06, 0.08) if style == 2 else (0.025, 0.03, 0.04)
         win = g.uniform(0.35, 0.55) if style != 2 else g.uniform(0.6, 0.85)
-        param = (style, fh, g.uniform(2.4, 3.6), win, g.uniform(0.45, 0.6), float(g.random() < 0.4),
-                 *np.array(glass) * g.uniform(0.7, 1.6), a + g.uniform(0.25, 0.75) * w)
+        param = (
+            style,
+            fh,
+            g.uniform(2.4, 3.6),
+            win,
+            g.uniform(0.45, 0.6),
+            float(g.random() < 0.4),
+            *np.array(glass) * g.uniform(0.7, 1.6),
+            a + g.uniform(0.25, 0.75) * w,
+        )
         near, far = front, front + depth
         lo_n, hi_n = (near, far) if side > 0 else (-far, -near)
         if along_x:
             b.box((a, lo_n, 0.0), (a + w, hi_n, h), BUILDING, tuple(np.clip(base, 0, 1)), param)
         else:
-            b.box((across + lo_n, a, 0.0), (across + hi_n, a + w, h), BUILDING, tuple(np.clip(base, 0, 1)),
-                  param)
+            b.box((across + lo_n, a, 0.0), (across + hi_n, a + w, h), BUILDING, tuple(np.clip(base, 0, 1)), param)
         a += w + (g.uniform(1.0, 5.0) if g.random() < 0.2 else 0.0)
 
 
-def _street_furniture(b: _Builder, g: np.random.Generator, st: TownStyle, along_x: bool, kerb: float,
-                      sidewalk: float, a0: float, a1: float, across: float, blocked) -> None:
+def _street_furniture(
+    b: _Builder,
+    g: np.random.Generator,
+    st: TownStyle,
+    along_x: bool,
+    kerb: float,
+    sidewalk: float,
+    a0: float,
+    a1: float,
+    across: float,
+    blocked,
+) -> None:
     """Trees and street lights on both sidewalks of a street segment [a0, a1] (kerb = road half-width)."""
 
     def put(a, off, lo_size, hi_size, z0, z1, mat, color):
         if along_x:
             b.box((a - lo_size, off - hi_size, z0), (a + lo_size, off + hi_size, z1), mat, color)
         else:
-            b.box((across + off - hi_size, a - lo_size, z0), (across + off + hi_size, a + lo_size, z1), mat,
-                  color)
+            b.box((across + off - hi_size, a - lo_size, z0), (across + off + hi_size, a + lo_size, z1), mat, color)
 
     for side in (1, -1):
         a = a0 + g.uniform(0, st.tree_spacing[1])
@@ -316,14 +387,20 @@ def _environment(g: np.random.Generator) -> Environment:
     sun_dir = np.array([math.cos(elev) * math.cos(azim), math.cos(elev) * math.sin(azim), math.sin(elev)])
     warm = np.clip((math.degrees(elev) - 5.0) / 35.0, 0.0, 1.0)
     overcast = g.uniform(0.0, 0.7) if g.random() < 0.5 else 0.0
-    sun = (np.array([1.0, 0.72, 0.5]) * (1 - warm) + np.array([1.0, 0.95, 0.88]) * warm)
+    sun = np.array([1.0, 0.72, 0.5]) * (1 - warm) + np.array([1.0, 0.95, 0.88]) * warm
     sun = sun * g.uniform(2.2, 3.0) * (1 - overcast)
     zenith = np.array([0.16, 0.32, 0.72]) * (1 - overcast) + np.array([0.55, 0.57, 0.6]) * overcast
     horizon = np.array([0.72, 0.78, 0.85]) * (0.85 + 0.15 * warm) + np.array([0.08, 0.03, -0.05]) * (1 - warm)
-    ambient = (np.array([0.32, 0.40, 0.55]) * (1 - overcast) + np.array([0.6, 0.6, 0.6]) * overcast)
-    return Environment(sun_dir=sun_dir, sun_rgb=sun, ambient_rgb=ambient * g.uniform(0.75, 1.1),
-                       zenith_rgb=zenith * g.uniform(0.85, 1.15), horizon_rgb=np.clip(horizon, 0, 1),
-                       haze_m=g.uniform(150.0, 500.0), clouds=g.uniform(0.0, 0.8))
+    ambient = np.array([0.32, 0.40, 0.55]) * (1 - overcast) + np.array([0.6, 0.6, 0.6]) * overcast
+    return Environment(
+        sun_dir=sun_dir,
+        sun_rgb=sun,
+        ambient_rgb=ambient * g.uniform(0.75, 1.1),
+        zenith_rgb=zenith * g.uniform(0.85, 1.15),
+        horizon_rgb=np.clip(horizon, 0, 1),
+        haze_m=g.uniform(150.0, 500.0),
+        clouds=g.uniform(0.0, 0.8),
+    )
 
 
 def build_episode(preset_name: str, seed: int, episode: int) -> Episode:
@@ -366,8 +443,7 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
         s_turn = jx[j] + side * lane_w / 2 - radius
         cross_len[j] = drive_len + back + 60.0
     path = Path(y_lane=y_lane, s_turn=s_turn, R=radius, side=side)
-    frame_s = step * np.arange(preset.frames_per_episode) + g.uniform(-0.3, 0.3,
-                                                                      preset.frames_per_episode) * step
+    frame_s = step * np.arange(preset.frames_per_episode) + g.uniform(-0.3, 0.3, preset.frames_per_episode) * step
 
     b = _Builder()
     kerb_color = np.array((0.52, 0.51, 0.49)) * g.uniform(0.85, 1.1)
@@ -385,8 +461,7 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
             y0, y1 = (road_half, line) if s > 0 else (-line, -road_half)
             b.box((a0, y0, 0.0), (a1, y1, SIDEWALK_HEIGHT), SIDEWALK, tuple(kerb_color))
             _frontage(b, g, st, True, line, s, a0 + 0.5, a1 - 0.5)
-        _street_furniture(b, g, st, True, road_half, sidewalk, a0 + 1.0, a1 - 1.0, 0.0,
-                          lambda a: near_junction(a, 1.0))
+        _street_furniture(b, g, st, True, road_half, sidewalk, a0 + 1.0, a1 - 1.0, 0.0, lambda a: near_junction(a, 1.0))
     # Side streets: sidewalks and buildings beyond the main street's building rows.
     for xj, length in zip(jx, cross_len):
         for sy in (1, -1):
@@ -411,19 +486,41 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
     n = int(g.integers(4, 12))
     lanes_y = (np.arange(st.lanes) - st.lanes / 2 + 0.5) * lane_w
     ys = g.choice(lanes_y, n)
-    traffic = Traffic(x0=g.uniform(-60.0, drive_len + 120.0, n), y=ys,
-                      speed=np.where(ys < 0, g.uniform(0.4, 1.1, n), -g.uniform(0.6, 1.3, n)),
-                      length=g.uniform(4.0, 4.9, n), color=np.array([_car_color(g) for _ in range(n)]))
-    layout = Layout(road_half=road_half, lane_w=lane_w, lanes=st.lanes, parking=parking, sidewalk=sidewalk,
-                    junction_x=jx, cross_half=cross_half, cross_len=cross_len, double_yellow=st.double_yellow,
-                    x_range=(x_lo, x_hi))
-    return Episode(town=town, layout=layout, static=b.prims(), traffic=traffic, path=path, frame_s=frame_s,
-                   env=_environment(g))
+    traffic = Traffic(
+        x0=g.uniform(-60.0, drive_len + 120.0, n),
+        y=ys,
+        speed=np.where(ys < 0, g.uniform(0.4, 1.1, n), -g.uniform(0.6, 1.3, n)),
+        length=g.uniform(4.0, 4.9, n),
+        color=np.array([_car_color(g) for _ in range(n)]),
+    )
+    layout = Layout(
+        road_half=road_half,
+        lane_w=lane_w,
+        lanes=st.lanes,
+        parking=parking,
+        sidewalk=sidewalk,
+        junction_x=jx,
+        cross_half=cross_half,
+        cross_len=cross_len,
+        double_yellow=st.double_yellow,
+        x_range=(x_lo, x_hi),
+    )
+    return Episode(
+        town=town, layout=layout, static=b.prims(), traffic=traffic, path=path, frame_s=frame_s, env=_environment(g)
+    )
 
 
 def _car_color(g: np.random.Generator) -> tuple[float, float, float]:
-    palette = ((0.6, 0.6, 0.62), (0.03, 0.03, 0.035), (0.75, 0.75, 0.76), (0.45, 0.04, 0.03),
-               (0.05, 0.10, 0.32), (0.25, 0.26, 0.28), (0.8, 0.7, 0.2), (0.1, 0.25, 0.12))
+    palette = (
+        (0.6, 0.6, 0.62),
+        (0.03, 0.03, 0.035),
+        (0.75, 0.75, 0.76),
+        (0.45, 0.04, 0.03),
+        (0.05, 0.10, 0.32),
+        (0.25, 0.26, 0.28),
+        (0.8, 0.7, 0.2),
+        (0.1, 0.25, 0.12),
+    )
     c = np.array(palette[int(g.integers(len(palette)))]) * g.uniform(0.85, 1.1)
     return tuple(np.clip(c, 0.0, 1.0))
 

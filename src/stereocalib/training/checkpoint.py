@@ -26,8 +26,13 @@ PREFIX = "model."
 def build_model(config: TrainConfig, pretrained: bool | None = None) -> CalibrationNet:
     """The network a config describes (``pretrained`` overrides the config, e.g. False when weights follow)."""
     return CalibrationNet(
-        config.arch, config.backbone, pretrained=config.pretrained if pretrained is None else pretrained,
-        shared=config.shared, outputs=config.output_names, loss=config.loss, min_disparity=config.min_disparity,
+        config.arch,
+        config.backbone,
+        pretrained=config.pretrained if pretrained is None else pretrained,
+        shared=config.shared,
+        outputs=config.output_names,
+        loss=config.loss,
+        min_disparity=config.min_disparity,
         head=config.head,
     )
 
@@ -65,7 +70,7 @@ def load_checkpoint(path: str | os.PathLike) -> LoadedModel:
     ckpt = read_checkpoint(path)
     config = TrainConfig.from_dict(ckpt["hyper_parameters"]["config"], f"{path}: config")
     model = build_model(config, pretrained=False)
-    state = {k[len(PREFIX):]: v for k, v in ckpt["state_dict"].items() if k.startswith(PREFIX)}
+    state = {k[len(PREFIX) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(PREFIX)}
     try:
         model.load_state_dict(state)
     except RuntimeError as e:

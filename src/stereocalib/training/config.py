@@ -69,8 +69,14 @@ class TrainConfig:
         self.validate()
 
     def validate(self) -> None:
-        choices = {"arch": ARCHS, "head": HEADS, "backbone": tuple(BACKBONES), "loss": LOSSES,
-                   "outputs": tuple(OUTPUT_SETS), "lr_schedule": LR_SCHEDULES}
+        choices = {
+            "arch": ARCHS,
+            "head": HEADS,
+            "backbone": tuple(BACKBONES),
+            "loss": LOSSES,
+            "outputs": tuple(OUTPUT_SETS),
+            "lr_schedule": LR_SCHEDULES,
+        }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")

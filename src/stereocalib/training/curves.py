@@ -17,8 +17,9 @@ from stereocalib.atomic import atomic_write_bytes
 
 def read_epoch_metrics(run: str | os.PathLike) -> pd.DataFrame:
     """One row per epoch, one column per epoch-level metric, from all CSV log versions of a run."""
-    files = sorted(Path(run).glob("logs/version_*/metrics.csv"),
-                   key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
+    files = sorted(
+        Path(run).glob("logs/version_*/metrics.csv"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0)
+    )
     frames = [pd.read_csv(f) for f in files if f.stat().st_size > 0]
     if not frames:
         return pd.DataFrame()

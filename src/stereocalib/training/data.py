@@ -21,8 +21,14 @@ from stereocalib.rig import StereoRig
 from stereocalib.training.config import TrainConfig
 
 
-def open_dataset(root: str | os.PathLike, split: str | None, transform=None, cache: bool = False, towns=None,
-                 synth_right: bool = False):
+def open_dataset(
+    root: str | os.PathLike,
+    split: str | None,
+    transform=None,
+    cache: bool = False,
+    towns=None,
+    synth_right: bool = False,
+):
     """A dataset folder (the synthetic format of :mod:`stereocalib.synth.dataset`) as a Dataset; ``towns`` keeps
     only those town styles, ``synth_right`` synthesises the right views from the left ones."""
     from stereocalib.synth.dataset import SyntheticDataset
@@ -34,8 +40,12 @@ def label_targets(dataset) -> tuple[torch.Tensor, torch.Tensor]:
     """Label vectors (N, len(OUTPUTS)) and image sizes (N, 2) of a synthetic dataset, from labels.csv only."""
     W, H = dataset.meta["size"]
     rows = dataset.labels.to_dict("records")
-    targets = [target_vector(StereoRig(**{k: r[k] for k in RIG_FIELDS}), float(r["u_ref"]), float(r["v_ref"]),
-                             float(r["disparity"])) for r in rows]
+    targets = [
+        target_vector(
+            StereoRig(**{k: r[k] for k in RIG_FIELDS}), float(r["u_ref"]), float(r["v_ref"]), float(r["disparity"])
+        )
+        for r in rows
+    ]
     stacked = torch.stack(targets) if targets else torch.empty(0, len(OUTPUTS))
     return stacked, torch.tensor([[float(W), float(H)]]).expand(len(rows), 2)
 
@@ -61,21 +71,36 @@ class StereoDataModule(L.LightningDataModule):
         self.root = Path(root)
         self.config = config
         size = tuple(config.input_size)
-        self.train_set = open_dataset(self.root, "train", PrepareSample(size, config.points, config.mirror),
-                                      cache=config.cache, towns=config.towns)
-        self.val_set = open_dataset(self.root, "val", PrepareSample(size, config.points, False), cache=config.cache,
-                                    towns=config.towns)
+        self.train_set = open_dataset(
+            self.root,
+            "train",
+            PrepareSample(size, config.points, config.mirror),
+            cache=config.cache,
+            towns=config.towns,
+        )
+        self.val_set = open_dataset(
+            self.root, "val", PrepareSample(size, config.points, False), cache=config.cache, towns=config.towns
+        )
         for name, ds in (("train", self.train_set), ("val", self.val_set)):
             if len(ds) == 0:
                 raise StereocalibError(f"{self.root}: the {name} split is empty; generate more pairs")
         if len(self.train_set) < config.batch_size:
-            raise StereocalibError(f"{self.root}: {len(self.train_set)} training pairs, fewer than the batch size "
-                                   f"{config.batch_size}; lower --batch-size or generate more pairs")
+            raise StereocalibError(
+                f"{self.root}: {len(self.train_set)} training pairs, fewer than the batch size "
+                f"{config.batch_size}; lower --batch-size or generate more pairs"
+            )
 
     def _loader(self, dataset, shuffle: bool, drop_last: bool = False) -> DataLoader:
         workers = self.config.num_workers
-        return DataLoader(dataset, batch_size=self.config.batch_size, shuffle=shuffle, drop_last=drop_last,
-                          num_workers=workers, collate_fn=collate, persistent_workers=workers > 0)
+        return DataLoader(
+            dataset,
+            batch_size=self.config.batch_size,
+            shuffle=shuffle,
+            drop_last=drop_last,
+            num_workers=workers,
+            collate_fn=collate,
+            persistent_workers=workers > 0,
+        )
 
     def train_dataloader(self) -> DataLoader:
         return self._loader(self.train_set, shuffle=True, drop_last=True)
@@ -86,8 +111,9 @@ class StereoDataModule(L.LightningDataModule):
     def bn_dataloader(self) -> DataLoader:
         """Training pairs in a fixed order without augmentation, for re-estimating BatchNorm statistics."""
         size = tuple(self.config.input_size)
-        plain = open_dataset(self.root, "train", PrepareSample(size, 1, False), cache=self.config.cache,
-                             towns=self.config.towns)
+        plain = open_dataset(
+            self.root, "train", PrepareSample(size, 1, False), cache=self.config.cache, towns=self.config.towns
+        )
         return self._loader(plain, shuffle=False)
 
     def steps_per_epoch(self) -> int:
