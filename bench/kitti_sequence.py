@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from stereocalib.atomic import atomic_write_text
-from stereocalib.calibrator import Calibrator
+from stereocalib.inference.calibrator import Calibrator
+from stereocalib.inference.sequence import match_pairs
 from stereocalib.io import kitti
-from stereocalib.sequence import match_pairs
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "real" / "kitti_odometry_00"

@@ -21,8 +21,8 @@ import numpy as np
 import torch
 from PIL import Image
 
-from stereocalib.calibrator import Calibrator
-from stereocalib.imageio import read_pair
+from stereocalib.core.images import read_pair
+from stereocalib.inference.calibrator import Calibrator
 
 
 def timed(fn: Callable[[], object], repeats: int, warmup: int = 3) -> np.ndarray:

@@ -4,7 +4,7 @@ Each block between ``<!-- results:NAME -->`` and ``<!-- /results -->`` in the RE
 (its headline table, ``stereocalib.benchmark.tables.headline_table``) or ``FRAMES-vs-EPISODES`` (the split-gap
 table of two protocols). Nothing else in the file changes; it is written atomically.
 
-Usage: python bench/readme_tables.py [--readme README.md] [--results benchmarks/results]
+Usage: python bench/readme_tables.py [--readme README.md] [--results bench/results]
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def block(name: str, results: dict[str, dict]) -> str | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
-    parser.add_argument("--results", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--results", type=Path, default=Path("bench/results"))
     args = parser.parse_args()
     results = load_results(args.results)
     text = args.readme.read_text(encoding="utf-8")

@@ -3,7 +3,7 @@
 The prior is the true calibration (fx, fy, u0, v0, baseline of the colour pair, cameras 2 and 3) with the
 mount pose unknown, so pitch, roll and height come from the geometry alone. KITTI's camera sits about 1.65 m
 above the road with pitch about 0 (no per-frame truth is published). Prints one row per frame and the
-medians, and writes ``benchmarks/results/refine-kitti/results.json`` (atomically).
+medians, and writes ``bench/results/refine-kitti/results.json`` (atomically).
 
 Usage: python bench/refine_kitti.py [--data DIR] [--out FILE]
 """
@@ -26,7 +26,7 @@ from stereocalib.refine import refine
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "real" / "kitti_odometry_00"
-DEFAULT_OUT = ROOT / "benchmarks" / "results" / "refine-kitti" / "results.json"
+DEFAULT_OUT = ROOT / "bench" / "results" / "refine-kitti" / "results.json"
 
 
 def _load(path: Path) -> np.ndarray:

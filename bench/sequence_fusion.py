@@ -2,7 +2,7 @@
 
 Each test episode of a synthetic dataset (rigs never seen in training with the `episodes` split) is a drive
 with one rig. Every frame is calibrated on its own (``Calibrator.predict``); then windows of N consecutive
-frames are fused (``Calibrator.fuse``: inverse-variance weights, see stereocalib.uncertainty). For each N the
+frames are fused (``Calibrator.fuse``: inverse-variance weights, see stereocalib.inference.uncertainty). For each N the
 mean and median absolute errors of fx (%), baseline (%), pitch (deg) and height tz (m) over all windows are
 printed and written to --out (JSON, atomically).
 
@@ -20,8 +20,8 @@ import numpy as np
 from tqdm import tqdm
 
 from stereocalib.atomic import atomic_write_text
-from stereocalib.calibrator import Calibrator
-from stereocalib.synth.dataset import SyntheticDataset
+from stereocalib.inference.calibrator import Calibrator
+from stereocalib.synth.writer import SyntheticDataset
 
 
 def error_row(rig, truth) -> dict[str, float]:

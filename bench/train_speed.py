@@ -15,9 +15,9 @@ import time
 import torch
 
 from stereocalib.cli.generate import parse_size
-from stereocalib.data.sample import collate, make_sample
+from stereocalib.core.camera import StereoRig
+from stereocalib.datasets.sample import collate, make_sample
 from stereocalib.models import BACKBONES, CalibrationNet
-from stereocalib.rig import StereoRig
 
 
 def random_batch(n: int, size: tuple[int, int]) -> dict:

@@ -10,9 +10,9 @@ import pytest
 
 from stereocalib.benchmark.tables import load_results, protocol_tables, split_gap_table
 from stereocalib.cli import main
-from stereocalib.synth.dataset import read_labels, read_meta
+from stereocalib.synth.writer import read_labels, read_meta
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[1] / "src" / "stereocalib" / "assets" / "configs"
 
 
 def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):

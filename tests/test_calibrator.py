@@ -10,16 +10,16 @@ import pytest
 import torch
 from PIL import Image
 
-import stereocalib.calibrator as calibrator_module
-from stereocalib.calibrator import NO_SHIPPED_MODEL, Calibrator, as_rgb
-from stereocalib.data.sample import target_vector
-from stereocalib.data.transforms import mirror_rig, resize
+import stereocalib.inference.calibrator as calibrator_module
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import RIG_FIELDS
+from stereocalib.datasets.sample import target_vector
 from stereocalib.errors import StereocalibError
-from stereocalib.params import RIG_FIELDS
-from stereocalib.rig import StereoRig
+from stereocalib.inference.calibrator import NO_SHIPPED_MODEL, Calibrator, as_rgb
+from stereocalib.inference.uncertainty import GAUSSIAN_SIGMA_PER_MAE, fuse_frames, measure, real_sigma
 from stereocalib.training.config import TrainConfig
 from stereocalib.training.module import CalibrationModule
-from stereocalib.uncertainty import GAUSSIAN_SIGMA_PER_MAE, fuse_frames, measure, real_sigma
+from stereocalib.training.transforms import mirror_rig, resize
 
 INPUT_SIZE = (64, 32)
 

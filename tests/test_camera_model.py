@@ -1,4 +1,4 @@
-"""StereoRig and stereocalib.geometry against independent formulas and real calibration numbers."""
+"""StereoRig and stereocalib.core.geometry against independent formulas and real calibration numbers."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stereocalib import StereoRig, geometry
-from stereocalib.params import RIG_FIELDS
+from stereocalib.core.params import RIG_FIELDS
 
 #: A real Cityscapes camera file (the values published with the dataset's camera JSONs).
 CITYSCAPES = {

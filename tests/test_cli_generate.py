@@ -2,7 +2,7 @@
 
 import pytest
 
-import stereocalib.synth.dataset as ds
+import stereocalib.synth.writer as ds
 from stereocalib.cli import main
 from stereocalib.cli.generate import parse_size
 from test_synth_dataset import fake_render

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import stereocalib.calibrator as calibrator_module
+import stereocalib.inference.calibrator as calibrator_module
 from stereocalib.cli import main
+from stereocalib.core.params import RIG_FIELDS
 from stereocalib.io import FORMATS, read_calibration
-from stereocalib.params import RIG_FIELDS
 from test_calibrator import make_checkpoint, street_pair
 
 MOTORCYCLE_FX = 994.978  # px at 741 px width (skimage.data.stereo_motorcycle docstring)

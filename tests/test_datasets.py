@@ -28,11 +28,11 @@ from fixtures_real import (
     write_pfm,
     write_png,
 )
-from stereocalib.data.sample import collate
+from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.base import reference_pixel
 from stereocalib.datasets.middlebury import read_pfm
+from stereocalib.datasets.sample import collate
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 from stereocalib.synth.warp import synthesize_right
 
 REAL_KINDS = tuple(k for k in datasets.KINDS if k != "synthetic")
@@ -95,7 +95,7 @@ def test_wrong_root_names_the_path(tmp_path, kind):
 
 
 def test_synthetic_kind_delegates_to_the_synthetic_dataset(tmp_path):
-    from stereocalib.synth.dataset import SyntheticDataset
+    from stereocalib.synth.writer import SyntheticDataset
 
     assert datasets.dataset_class("synthetic") is SyntheticDataset
 

@@ -18,6 +18,7 @@ import pytest
 from PIL import Image
 
 from stereocalib import StereoRig
+from stereocalib.core.params import OUTPUTS
 from stereocalib.errors import StereocalibError
 from stereocalib.evaluation.refined import (
     GIVEN,
@@ -31,9 +32,8 @@ from stereocalib.evaluation.refined import (
     run_refined,
     write_results,
 )
-from stereocalib.params import OUTPUTS
 from stereocalib.refine.stereo import as_uint8
-from stereocalib.synth.dataset import pair_paths, read_labels, write_dataset
+from stereocalib.synth.writer import pair_paths, read_labels, write_dataset
 
 DEG = math.pi / 180.0
 REQUIRED = ("method", "dataset", "split", "n", "nmae", "nmae_paper", "mae", "median_ae", "hfov_acc", "auc")
@@ -164,7 +164,7 @@ class _ShiftedCalibrator:
 
 
 def test_hybrid_fuses_network_prior_with_geometry(dataset):
-    from stereocalib.synth.dataset import SyntheticDataset
+    from stereocalib.synth.writer import SyntheticDataset
 
     samples = SyntheticDataset(dataset)
     truth = {int(as_uint8(s["left"]).sum()): s["rig"] for s in samples}
@@ -244,7 +244,7 @@ def average_checkpoint(dataset, tmp_path_factory):
     target codec fitted on the dataset): the Average-FoV predictor in the network's clothes."""
     import torch
 
-    from stereocalib.synth.dataset import SyntheticDataset
+    from stereocalib.synth.writer import SyntheticDataset
     from stereocalib.training.checkpoint import build_model
     from stereocalib.training.config import TrainConfig
 
@@ -301,7 +301,7 @@ def test_refine_adds_prior_intrinsic_uncertainty_to_the_ground_fit(dataset):
     # makes the geometric pitch or height uncertain too, which the fusion must know (else a network's baseline
     # error passes straight into the fused height).
     from stereocalib.refine import refine
-    from stereocalib.synth.dataset import SyntheticDataset
+    from stereocalib.synth.writer import SyntheticDataset
 
     sample = SyntheticDataset(dataset)[0]
     rig = sample["rig"]

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import torch
 
-from stereocalib.calibrator import META, SHIPPED_FORMAT, WEIGHTS, Calibrator, ship
 from stereocalib.cli import main
 from stereocalib.cli.export import TOLERANCE, check_onnx
-from stereocalib.data.transforms import resize
+from stereocalib.core.params import RIG_FIELDS
 from stereocalib.errors import StereocalibError
-from stereocalib.params import RIG_FIELDS
+from stereocalib.inference.calibrator import META, SHIPPED_FORMAT, WEIGHTS, Calibrator, ship
+from stereocalib.training.transforms import resize
 from test_calibrator import make_checkpoint, street_pair
 
 
@@ -30,7 +30,7 @@ def tiny(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
     """A small synthetic driving dataset (the real renderer) with a validation split of whole episodes."""
-    from stereocalib.synth.dataset import write_dataset
+    from stereocalib.synth.writer import write_dataset
 
     root = tmp_path_factory.mktemp("data") / "driving"
     write_dataset(root, "driving", pairs=40, size=(64, 32), split="episodes", progress=False)

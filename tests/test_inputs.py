@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from stereocalib.core.images import read_pair, read_rgb
 from stereocalib.errors import StereocalibError
-from stereocalib.imageio import read_pair, read_rgb
-from stereocalib.sequence import match_pairs
+from stereocalib.inference.sequence import match_pairs
 
 
 def save(path, arr, mode=None):

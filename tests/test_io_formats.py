@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stereocalib import StereocalibError, StereoRig
+from stereocalib.core.params import RIG_FIELDS
 from stereocalib.io import (
     FORMATS,
     colmap,
@@ -22,7 +23,6 @@ from stereocalib.io import (
     read_calibration,
     write_calibration,
 )
-from stereocalib.params import RIG_FIELDS
 
 # KITTI raw 2011_09_26/calib_cam_to_cam.txt in its published layout. The values asserted below are those
 # of P_rect_02, P_rect_03 (and P_rect_01, S_rect_02); the other rows are there for the layout and to be

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from stereocalib.data.sample import collate, make_sample
-from stereocalib.losses import AdaptiveWeights, CalibrationLoss, back_project, baseline_terms, cpl_terms
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS, POINT
+from stereocalib.datasets.sample import collate, make_sample
 from stereocalib.models import CalibrationNet
-from stereocalib.params import OUTPUTS, POINT
-from stereocalib.rig import StereoRig
+from stereocalib.models.losses import AdaptiveWeights, CalibrationLoss, back_project, baseline_terms, cpl_terms
 
 W, H = 64, 32
 SCALE = torch.tensor([5.0, 2.0, 1.0], dtype=torch.float64)

@@ -7,12 +7,12 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from stereocalib.data.sample import target_vector
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT
+from stereocalib.datasets.sample import target_vector
 from stereocalib.errors import StereocalibError
 from stereocalib.models import BACKBONES, CalibrationNet, TargetCodec, build_backbone
 from stereocalib.models.backbones import adapt_first_conv
-from stereocalib.params import OUTPUTS, PAPER_PARAMS, POINT
-from stereocalib.rig import StereoRig
 
 RIG = StereoRig(
     fx=120.0, fy=118.0, u0=61.3, v0=33.2, baseline=0.42, tx=1.6, ty=0.2, tz=1.35, pitch=0.04, yaw=-0.02, roll=0.01

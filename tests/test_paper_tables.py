@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from stereocalib.paper import paper_tables, published
+from stereocalib.benchmark.paper import paper_tables, published
 
 PAPER = Path(__file__).resolve().parents[1].parent / "shared" / "paper"
 

@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from stereocalib import StereoRig
+from stereocalib.core.camera import _rx, _ry, _rz
 from stereocalib.refine import (
     compute_disparity,
     disparity_proxy,
@@ -26,7 +27,6 @@ from stereocalib.refine import (
 from stereocalib.refine.essential import euler_from_rotation
 from stereocalib.refine.ground import plane_from_coefficients, pose_from_normal, up_normal
 from stereocalib.refine.stereo import left_right_check
-from stereocalib.rig import _rx, _ry, _rz
 
 W, H = 256, 128
 RIG = StereoRig(

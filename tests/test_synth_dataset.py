@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import torch
 
-import stereocalib.synth.dataset as ds
-from stereocalib.data.sample import target_vector
+import stereocalib.synth.writer as ds
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import RIG_FIELDS
+from stereocalib.datasets.sample import target_vector
 from stereocalib.errors import StereocalibError
-from stereocalib.params import RIG_FIELDS
-from stereocalib.rig import StereoRig
 from stereocalib.synth.render import RenderedSample
 from stereocalib.synth.splits import BLOCK, SPLITS, assign_splits
 

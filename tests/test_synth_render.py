@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 from stereocalib.synth.presets import PRESETS, get_preset, sample_rig
 from stereocalib.synth.render import episode_of, render_samples
 

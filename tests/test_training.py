@@ -13,17 +13,17 @@ import torch
 
 from stereocalib.cli import main
 from stereocalib.cli.train import train
-from stereocalib.data.sample import make_sample
-from stereocalib.data.transforms import PrepareSample, mirror_rig
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS
+from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
-from stereocalib.params import OUTPUTS
-from stereocalib.rig import StereoRig
 from stereocalib.training.checkpoint import load_checkpoint
 from stereocalib.training.config import TrainConfig
-from stereocalib.training.data import StereoDataModule, check_split_protocol
+from stereocalib.training.loaders import StereoDataModule, check_split_protocol
 from stereocalib.training.module import lr_factor, recompute_batchnorm
+from stereocalib.training.transforms import PrepareSample, mirror_rig
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS = Path(__file__).resolve().parents[1] / "src" / "stereocalib" / "assets" / "configs"
 METHODS = ("mn-baseline", "mn-cpl-u", "mn-cpl-a", "sn-baseline", "sn-cpl-u", "sn-cpl-a")
 SIZE = (64, 32)
 RIG = StereoRig(
@@ -39,7 +39,7 @@ def quick_config(method: str = "mn-baseline", **changes) -> TrainConfig:
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
     """A few hundred pairs from the real renderer (driving preset, 64x32, frames protocol)."""
-    from stereocalib.synth.dataset import write_dataset
+    from stereocalib.synth.writer import write_dataset
 
     root = tmp_path_factory.mktemp("data") / "driving"
     write_dataset(root, "driving", 480, seed=3, size=SIZE, split="frames", workers=2, antialias=1, progress=False)
@@ -52,6 +52,14 @@ def test_method_configs_load():
         assert config.method == method
         assert f"{config.arch}-{config.loss}" == method
         assert (config.lr, config.batch_size) == (1e-3, 16)
+
+
+def test_builtin_configs_resolve_by_name_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no configs/ folder here: the name must resolve to the package's own file
+    for method in METHODS:
+        assert TrainConfig.load(method) == TrainConfig.load(CONFIGS / f"{method}.yaml")
+    with pytest.raises(StereocalibError, match="built-in: .*sn-cpl-a"):
+        TrainConfig.load("sn-cpl-x")
 
 
 def test_config_errors_name_the_key(tmp_path):
@@ -256,7 +264,7 @@ def test_split_protocol_is_checked(dataset, tmp_path):
 
 def test_average_predicts_the_arithmetic_training_mean(dataset, tmp_path):
     """Average-FoV: no optimisation; every prediction is the training-set mean (fx per image width)."""
-    from stereocalib.synth.dataset import read_labels
+    from stereocalib.synth.writer import read_labels
 
     run = tmp_path / "avg"
     summary = train(TrainConfig.load(CONFIGS / "average.yaml"), dataset, run, progress=False)

@@ -98,8 +98,8 @@ class BenchmarkRunner:
     def _sibling(self, protocol: Protocol, folder: Path) -> Path | None:
         """A finished dataset of the same preset, seed and run size under another split protocol, if ``folder`` is
         not finished itself: its images are reused (a partly reused ``folder`` resumes the same way)."""
-        from stereocalib.synth.dataset import read_meta
         from stereocalib.synth.splits import PROTOCOLS
+        from stereocalib.synth.writer import read_meta
 
         def finished(path: Path) -> bool:
             try:

@@ -7,10 +7,10 @@ import json
 from pathlib import Path
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.benchmark.paper import published
 from stereocalib.benchmark.protocols import PAPER_METHODS, PROTOCOLS
-from stereocalib.metrics import metrics_table_markdown
-from stereocalib.paper import published
-from stereocalib.params import PAPER_PARAMS
+from stereocalib.core.params import PAPER_PARAMS
+from stereocalib.evaluation.metrics import metrics_table_markdown
 
 
 def load_results(results: Path) -> dict[str, dict[str, dict]]:
@@ -135,7 +135,7 @@ def protocol_figures(results: Path, protocol: str, methods: dict[str, dict]) -> 
     existed); returns the Markdown image lines."""
     import pandas as pd
 
-    from stereocalib.plots import evaluation_figures, hfov_accuracy_curve, hfov_errors_deg, nmae_bars
+    from stereocalib.evaluation.plots import evaluation_figures, hfov_accuracy_curve, hfov_errors_deg, nmae_bars
 
     errors = {}
     for method in methods:

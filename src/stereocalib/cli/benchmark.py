@@ -18,7 +18,7 @@ def register(sub) -> None:
         description="Generate (or reuse) the datasets, train every method, evaluate every cell and "
         "write the tables. Resumable: rerun the same command to continue.",
     )
-    p.add_argument("--quick", action="store_true", help="small run (~15 min on 2 cores) into benchmarks/quick/")
+    p.add_argument("--quick", action="store_true", help="small run (~15 min on 2 cores) into bench/quick/")
     p.add_argument(
         "--protocols",
         default="cvgl-frames,driving-episodes",
@@ -33,13 +33,11 @@ def register(sub) -> None:
     p.add_argument("--max-epochs", type=int, help="override the epochs of the run size")
     p.add_argument("--backbone", help="override the backbone of the run size")
     p.add_argument("--batch-size", type=int, help="override the batch size of the run size")
+    p.add_argument("--results", type=Path, help="results folder (default bench/results, quick: bench/quick/results)")
+    p.add_argument("--work", type=Path, help="datasets and runs (default bench/work, quick: bench/quick/work)")
     p.add_argument(
-        "--results", type=Path, help="results folder (default benchmarks/results, quick: benchmarks/quick/results)"
+        "--configs", type=Path, help="folder of method configs (default: the configs shipped in the package)"
     )
-    p.add_argument(
-        "--work", type=Path, help="datasets and runs (default benchmarks/work, quick: benchmarks/quick/work)"
-    )
-    p.add_argument("--configs", type=Path, default=Path("configs"), help="folder of method configs (default configs)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
     p.set_defaults(func=run)
@@ -66,10 +64,14 @@ def run(args) -> int:
     if unknown:
         raise StereocalibError(f"unknown protocol(s) {', '.join(unknown)}; choose from {', '.join(PROTOCOLS)}")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if args.configs is None:
+        from stereocalib.training.config import builtin_configs
+
+        args.configs = builtin_configs()
     missing = [m for m in methods if m not in GEOMETRY_METHODS and not (args.configs / f"{m}.yaml").is_file()]
     if missing:
-        raise StereocalibError(f"no config for {', '.join(missing)} in {args.configs}/ (run from the checkout?)")
-    base = Path("benchmarks/quick") if args.quick else Path("benchmarks")
+        raise StereocalibError(f"no config for {', '.join(missing)} in {args.configs}/ ")
+    base = Path("bench/quick") if args.quick else Path("bench")
     results = args.results or base / "results"
     runner = BenchmarkRunner(
         size,

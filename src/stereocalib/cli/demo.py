@@ -11,13 +11,13 @@ import math
 import sys
 from importlib import resources
 
-from stereocalib.params import ANGLES, RIG_FIELDS, UNITS
-from stereocalib.rig import StereoRig
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 
 
 def example_files() -> dict[str, str]:
     """Paths of the bundled example: left.png, right.png and its true camera.json."""
-    root = resources.files("stereocalib.data").joinpath("example")
+    root = resources.files("stereocalib.assets").joinpath("example")
     return {
         name: str(root.joinpath(f"{name}.{ext}"))
         for name, ext in (("left", "png"), ("right", "png"), ("camera", "json"))
@@ -32,7 +32,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from stereocalib.calibrator import Calibrator
+    from stereocalib.inference.calibrator import Calibrator
 
     files = example_files()
     truth = StereoRig.from_cityscapes_json(files["camera"])

@@ -53,13 +53,13 @@ def register(sub) -> None:
 
 def predict_dataset(loaded, dataset, batch_size: int = 32, num_workers: int = 0, progress: bool = False):
     """Real-unit predictions of a :class:`~stereocalib.training.checkpoint.LoadedModel` over a dataset whose
-    transform is :class:`~stereocalib.data.transforms.PrepareSample` -> (ids, true (N, len(OUTPUTS)),
+    transform is :class:`~stereocalib.training.transforms.PrepareSample` -> (ids, true (N, len(OUTPUTS)),
     pred (N, n) in ``loaded.model.names`` order, sizes (N, 2) = (W, H) px)."""
     import torch
     from torch.utils.data import DataLoader
     from tqdm import tqdm
 
-    from stereocalib.data.sample import collate
+    from stereocalib.datasets.sample import collate
 
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers, collate_fn=collate)
     ids, true, pred, sizes = [], [], [], []
@@ -109,11 +109,11 @@ def evaluate_checkpoint(
     from torch.utils.data import Subset
 
     from stereocalib import datasets
-    from stereocalib.data.transforms import PrepareSample
-    from stereocalib.metrics import evaluate_predictions
-    from stereocalib.params import OUTPUTS
+    from stereocalib.core.params import OUTPUTS
+    from stereocalib.evaluation.metrics import evaluate_predictions
     from stereocalib.training.checkpoint import load_checkpoint
-    from stereocalib.training.data import open_dataset
+    from stereocalib.training.loaders import open_dataset
+    from stereocalib.training.transforms import PrepareSample
 
     loaded = load_checkpoint(checkpoint)
     prepare = PrepareSample(tuple(loaded.config.input_size))

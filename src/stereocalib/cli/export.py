@@ -55,7 +55,7 @@ def run(args) -> int:
     if not args.onnx and not args.ship:
         raise StereocalibError("nothing to do: give --onnx FILE and/or --ship DIR")
     if args.ship:
-        from stereocalib.calibrator import ship
+        from stereocalib.inference.calibrator import ship
 
         if args.checkpoint is None:
             raise StereocalibError("--ship needs --checkpoint (the training checkpoint to ship)")
@@ -66,7 +66,7 @@ def run(args) -> int:
             file=sys.stderr,
         )
     if args.onnx:
-        from stereocalib.calibrator import Calibrator
+        from stereocalib.inference.calibrator import Calibrator
 
         calibrator = Calibrator.load(args.checkpoint)
         calibrator.export_onnx(args.onnx)

@@ -57,7 +57,7 @@ def run(args) -> int:
     from stereocalib.synth.splits import check_protocol
 
     if args.source is not None:
-        from stereocalib.synth.dataset import resplit_dataset
+        from stereocalib.synth.writer import resplit_dataset
 
         print(resplit_dataset(args.source, args.out, check_protocol(args.split), progress=not args.quiet).line())
         return 0
@@ -71,7 +71,7 @@ def run(args) -> int:
         "workers": _integer(args.workers, "--workers", 1),
         "antialias": _integer(args.antialias, "--antialias", 1),
     }
-    from stereocalib.synth.dataset import write_dataset
+    from stereocalib.synth.writer import write_dataset
 
     summary = write_dataset(args.out, preset=args.preset, progress=not args.quiet, **options)
     print(summary.line())

@@ -21,10 +21,10 @@ import math
 import sys
 from typing import Any
 
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 from stereocalib.errors import StereocalibError
 from stereocalib.io import FORMATS
-from stereocalib.params import ANGLES, RIG_FIELDS, UNITS
-from stereocalib.rig import StereoRig
 
 UNCERTAINTY_HELP = (
     "uncertainty: the 1-sigma of each parameter in its own unit (px, m, rad), sqrt(v^2 + m^2) with v = 1.2533 x "
@@ -146,9 +146,9 @@ def per_frame_csv(frames) -> str:
 
 def run(args) -> int:
     from stereocalib.atomic import atomic_write_text
-    from stereocalib.imageio import read_pair
+    from stereocalib.core.images import read_pair
+    from stereocalib.inference.sequence import match_pairs
     from stereocalib.io import dumps_calibration, write_calibration
-    from stereocalib.sequence import match_pairs
 
     sequence = args.left_dir is not None or args.right_dir is not None
     if sequence and (args.left or args.right):
@@ -168,7 +168,7 @@ def run(args) -> int:
         left, right = read_pair(args.left, args.right)
         what = f"{args.left} and {args.right}"
 
-    from stereocalib.calibrator import Calibrator
+    from stereocalib.inference.calibrator import Calibrator
 
     calibrator = Calibrator.load(args.model, tta=not args.no_mirror)
     model = str(args.model) if args.model else "shipped"

@@ -1,6 +1,6 @@
 """`stereocalib train`: train a calibration network (MN/SN, Baseline/CPL-U/CPL-A) on a dataset folder.
 
-Example: ``stereocalib train --config configs/mn-cpl-a.yaml --data data/driving --out runs/mn-cpl-a``.
+Example: ``stereocalib train --config mn-cpl-a --data data/driving --out runs/mn-cpl-a``.
 Writes RUN/best.ckpt (lowest validation error; BatchNorm statistics re-estimated on the training set when that
 helps validation), RUN/last.ckpt (every epoch; ``--resume`` continues from it after a kill), RUN/config.yaml,
 CSV logs (RUN/logs), TensorBoard logs (RUN/tensorboard) and RUN/curves.png. Early stopping watches the
@@ -26,7 +26,10 @@ CHECKPOINTS = ("best.ckpt", "last.ckpt")
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a calibration network", description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", help="YAML config (configs/*.yaml); optional with --resume (RUN/config.yaml)")
+    p.add_argument(
+        "--config",
+        help="a built-in method config (sn-cpl-a, mn-cpl-a, ...) or a YAML file; optional with --resume (RUN/config.yaml)",
+    )
     p.add_argument("--data", required=True, help="dataset folder (stereocalib generate)")
     p.add_argument("--out", required=True, help="run folder to create (or resume with --resume)")
     p.add_argument("--backbone", help="override the config's backbone")
@@ -111,7 +114,7 @@ def train(
 
     from stereocalib.training.checkpoint import load_checkpoint, update_weights
     from stereocalib.training.curves import plot_curves
-    from stereocalib.training.data import StereoDataModule, check_split_protocol, label_targets
+    from stereocalib.training.loaders import StereoDataModule, check_split_protocol, label_targets
     from stereocalib.training.module import (
         MONITOR,
         CalibrationModule,
@@ -194,7 +197,7 @@ def _fit_average(module, datamodule, out: Path) -> dict[str, Any]:
     import torch
 
     from stereocalib.training.checkpoint import PREFIX, load_checkpoint
-    from stereocalib.training.data import label_targets
+    from stereocalib.training.loaders import label_targets
     from stereocalib.training.module import validation_error
 
     module.model.fit_average(*label_targets(datamodule.train_set))
@@ -226,7 +229,7 @@ def run(args) -> int:
     out = Path(args.out)
     if args.config is None:
         if not args.resume:
-            raise StereocalibError("--config is required (e.g. configs/mn-cpl-a.yaml) unless --resume is given")
+            raise StereocalibError("--config is required (e.g. --config sn-cpl-a) unless --resume is given")
         config = TrainConfig.load(out / "config.yaml")
     else:
         config = TrainConfig.load(args.config)

@@ -1,15 +1,15 @@
 """Datasets in their published on-disk layouts, one class per layout, all yielding the same sample dict.
 
 ``open(kind, root, split=None, **options)`` is the one entry point (used by ``stereocalib evaluate --dataset
-KIND --root DIR`` and the trainer). Items are the dicts of :mod:`stereocalib.data.sample`: ``left``,
+KIND --root DIR`` and the trainer). Items are the dicts of :mod:`stereocalib.datasets.sample`: ``left``,
 ``right`` float (3, H, W) in [0, 1], ``disparity`` (H, W) px with NaN invalid or None, ``rig`` (a
 :class:`stereocalib.StereoRig` at the image's resolution, NaN where the dataset does not know a value),
 ``target``, ``ref`` and ``meta`` (source paths, frame id, split, ...). Collate batches with
-:func:`stereocalib.data.sample.collate`.
+:func:`stereocalib.datasets.sample.collate`.
 
 Kinds, their classes, splits (``split=None``: every split present) and whether they carry disparity:
 
-- ``synthetic``: :class:`stereocalib.synth.dataset.SyntheticDataset`; train, val, test; disparity.
+- ``synthetic``: :class:`stereocalib.synth.writer.SyntheticDataset`; train, val, test; disparity.
 - ``cvgl``: :class:`.cvgl.CVGL`; Town1, Town2; no disparity.
 - ``cityscapes``: :class:`.cityscapes.Cityscapes`; train, val, test, train_extra; disparity.
 - ``tsinghua-daimler``: :class:`.tsinghua_daimler.TsinghuaDaimler`; train, valid, test, NonVRU; disparity.
@@ -43,7 +43,7 @@ from stereocalib.errors import StereocalibError
 
 #: kind -> (module, class); imported on first use (the synthetic engine pulls in the renderer).
 _CLASSES = {
-    "synthetic": ("stereocalib.synth.dataset", "SyntheticDataset"),
+    "synthetic": ("stereocalib.synth.writer", "SyntheticDataset"),
     "cvgl": ("stereocalib.datasets.cvgl", "CVGL"),
     "cityscapes": ("stereocalib.datasets.cityscapes", "Cityscapes"),
     "tsinghua-daimler": ("stereocalib.datasets.tsinghua_daimler", "TsinghuaDaimler"),

@@ -4,7 +4,7 @@ Here: image and disparity-PNG reading with one-line errors, pairing of left/righ
 paper's real-data protocol (``synth_right``: the right view synthesised from the left image and its
 disparity by :func:`stereocalib.synth.warp.synthesize_right`), and the sample's reference pixel.
 
-Every loader yields the sample dict of :mod:`stereocalib.data.sample`: ``left``/``right`` float (3, H, W) in
+Every loader yields the sample dict of :mod:`stereocalib.datasets.sample`: ``left``/``right`` float (3, H, W) in
 [0, 1], ``disparity`` (H, W) px (NaN invalid) or None, ``rig`` (a :class:`StereoRig` at the image's own
 resolution, NaN where the dataset does not know a value) and ``meta`` (``dataset``, ``id``, ``frame``,
 ``split``, the source paths ``left``, ``right``, ``disparity``, ``calib``, ``synth_right``, and per-layout keys).
@@ -23,9 +23,9 @@ import torch
 from PIL import Image, UnidentifiedImageError
 from torch.utils.data import Dataset
 
-from stereocalib.data.sample import make_sample
+from stereocalib.core.camera import StereoRig
+from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 
 NAN = float("nan")
 

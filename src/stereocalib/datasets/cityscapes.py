@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.base import Frame, StereoDataset, index_files, pair_files, read_disparity_png, require_dir
 from stereocalib.io import cityscapes
-from stereocalib.rig import StereoRig
 
 
 class Cityscapes(StereoDataset):

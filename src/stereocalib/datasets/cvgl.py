@@ -16,9 +16,9 @@ import math
 from collections.abc import Iterable
 from pathlib import Path
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.base import Frame, StereoDataset, index_files, pair_files
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 
 PARAMS = ("fov", "x", "y", "z", "pitch", "yaw", "roll")
 

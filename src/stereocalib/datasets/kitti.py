@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.base import Frame, StereoDataset, index_files, pair_files, read_disparity_png, require_dir
 from stereocalib.errors import StereocalibError
 from stereocalib.io import kitti, parse_numbers, read_text
-from stereocalib.rig import StereoRig
 
 CAMERA_PAIRS = ((2, 3), (0, 1))
 

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from stereocalib.data.sample import make_sample
+from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.base import Frame, StereoDataset, reference_pixel, synthesize
+from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 
 _PFM_HEADER = re.compile(rb"(P[Ff])\s+(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s")
 _MATRIX = re.compile(r"\[([^\]]*)\]")

@@ -23,9 +23,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.cityscapes import Cityscapes
 from stereocalib.io import cityscapes
-from stereocalib.rig import StereoRig
 
 #: Extrinsic fields the devkit tolerates missing; read as unknown.
 OPTIONAL = ("yaw", "roll")

@@ -47,14 +47,14 @@ import pandas as pd
 from tqdm import tqdm
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS, POINT, RIG_FIELDS
 from stereocalib.errors import StereocalibError
-from stereocalib.metrics import evaluate_predictions
-from stereocalib.params import OUTPUTS, POINT, RIG_FIELDS
+from stereocalib.evaluation.metrics import evaluate_predictions
 from stereocalib.refine import RefineResult, refine
 from stereocalib.refine.stereo import as_uint8
-from stereocalib.rig import StereoRig
-from stereocalib.synth.dataset import SyntheticDataset, read_labels
 from stereocalib.synth.warp import synthesize_right
+from stereocalib.synth.writer import SyntheticDataset, read_labels
 
 METHODS: tuple[str, ...] = ("geometric", "hybrid")
 #: Per method: the outputs whose truth it is given as input, and those it does not estimate.
@@ -283,7 +283,7 @@ def evaluate_hybrid(
     progress: bool = True,
 ) -> tuple[dict[str, Any], pd.DataFrame]:
     """The ``hybrid`` row: the checkpoint's network prior, refined and fused with the pair's geometry."""
-    from stereocalib.calibrator import Calibrator
+    from stereocalib.inference.calibrator import Calibrator
 
     calibrator = Calibrator.load(checkpoint)
     metrics, predictions = evaluate_refined(
@@ -297,7 +297,7 @@ def evaluate_hybrid(
 
 def metrics_markdown(metrics: dict[str, Any]) -> str:
     """One method's metrics as Markdown: NMAE, MAE and median error per parameter, HFoV accuracy and AUC."""
-    from stereocalib.metrics import metrics_table_markdown
+    from stereocalib.evaluation.metrics import metrics_table_markdown
 
     name = metrics.get("method", "method")
     row = {name: metrics}
@@ -319,7 +319,7 @@ def write_results(out_dir: str | os.PathLike, metrics: dict[str, Any], predictio
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise StereocalibError(f"{out}: exists and is not a folder; choose another --out")
-    from stereocalib.plots import evaluation_figures
+    from stereocalib.evaluation.plots import evaluation_figures
 
     atomic_write_text(out / "predictions.csv", predictions.to_csv(index=False))
     evaluation_figures(predictions, out, metrics.get("method", ""), given=metrics.get("given", ()))

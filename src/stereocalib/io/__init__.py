@@ -15,8 +15,8 @@ import re
 from pathlib import Path
 from types import ModuleType
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 
 FORMATS: tuple[str, ...] = ("cityscapes", "kitti", "opencv", "colmap")
 

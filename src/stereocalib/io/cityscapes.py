@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 
 EXTRINSIC = {"baseline": "baseline", "pitch": "pitch", "roll": "roll", "yaw": "yaw", "x": "tx", "y": "ty", "z": "tz"}
 INTRINSIC = {"fx": "fx", "fy": "fy", "u0": "u0", "v0": "v0"}

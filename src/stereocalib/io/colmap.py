@@ -6,7 +6,7 @@ the rig's shared rectified K. Read: ``PINHOLE`` or ``SIMPLE_PINHOLE`` (f cx cy, 
 
 Pixel convention: COLMAP puts the image's top-left corner at (0, 0), so the centre of the top-left pixel is
 (0.5, 0.5) (COLMAP documentation, "Database format", keypoints); this project puts pixel centres at integer
-coordinates (``stereocalib.rig``). Hence cx = u0 + 0.5 and cy = v0 + 0.5 on writing, and the inverse on
+coordinates (``stereocalib.core.camera``). Hence cx = u0 + 0.5 and cy = v0 + 0.5 on writing, and the inverse on
 reading. cameras.txt holds neither the baseline nor a pose: those come back NaN. The image size is required
 on writing (``width``/``height`` or ``rig.extra``) and is kept in ``extra`` on reading.
 """
@@ -18,9 +18,9 @@ import os
 from pathlib import Path
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, parse_numbers, read_text
-from stereocalib.rig import StereoRig
 
 PIXEL_CENTRE_OFFSET = 0.5  # COLMAP coordinate of our pixel (0, 0)
 MODELS = {"PINHOLE": 4, "SIMPLE_PINHOLE": 3}

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, parse_numbers, read_text
-from stereocalib.rig import StereoRig
 
 STYLES = ("odometry", "raw")
 _K_TOLERANCE = 1e-9  # relative; rectified P matrices of one file share K exactly in KITTI's files

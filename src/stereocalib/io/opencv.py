@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, read_text
-from stereocalib.rig import StereoRig
 
 MOUNT_KEYS = {
     "mount_x_m": "tx",

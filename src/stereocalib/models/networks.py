@@ -6,7 +6,7 @@
 - average: no image input; always predicts the training-set mean of every output (the Average-FoV comparison).
 Hard parameter sharing: the backbone features feed one small regressor head per output. The network outputs
 standardised targets (:mod:`stereocalib.models.targets`); :meth:`CalibrationNet.predict` decodes them to real
-units at any image size, and :meth:`CalibrationNet.loss` applies the model's own loss (:mod:`stereocalib.losses`).
+units at any image size, and :meth:`CalibrationNet.loss` applies the model's own loss (:mod:`stereocalib.models.losses`).
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from stereocalib.losses import CalibrationLoss
+from stereocalib.core.params import OUTPUTS, POINT
 from stereocalib.models.backbones import build_backbone
+from stereocalib.models.losses import CalibrationLoss
 from stereocalib.models.targets import TargetCodec
-from stereocalib.params import OUTPUTS, POINT
 
 ARCHS = ("mn", "sn", "single", "average")
 #: Output layers: ``mlp`` = one Dense 120-84-1 head per output (the paper's); ``linear`` = one dense layer to all

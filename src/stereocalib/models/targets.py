@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from stereocalib.params import OUTPUTS
+from stereocalib.core.params import OUTPUTS
 
 #: Outputs mapped through log(value / image side): name -> image axis (0 = width, 1 = height).
 _LOG_RATIO = {"fx": 0, "fy": 1, "disparity": 0}

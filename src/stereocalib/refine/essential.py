@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.refine.stereo import as_uint8
-from stereocalib.rig import StereoRig
 
 #: Camera frame (forward, left, up) -> OpenCV optical frame (right, down, forward).
 M = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stereocalib.rig import StereoRig
+from stereocalib.core.camera import StereoRig
 
 #: Model error added (in quadrature) to the fit's statistical sigma: roads are not exact planes.
 MODEL_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radians(0.2), "tz": 0.02}

@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.fusion import fuse
+from stereocalib.core.params import RIG_FIELDS
 from stereocalib.errors import StereocalibError
-from stereocalib.params import RIG_FIELDS
 from stereocalib.refine.essential import estimate_relative_pose
-from stereocalib.refine.fusion import fuse
 from stereocalib.refine.ground import fit_ground
 from stereocalib.refine.stereo import as_uint8, compute_disparity, max_disparity_from_rig
-from stereocalib.rig import StereoRig
 
 GROUND_PARAMS: tuple[str, ...] = ("pitch", "roll", "tz")
 NEEDED: tuple[str, ...] = ("fx", "fy", "u0", "v0", "baseline")

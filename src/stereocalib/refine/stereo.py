@@ -15,7 +15,7 @@ import math
 import cv2
 import numpy as np
 
-from stereocalib.rig import StereoRig
+from stereocalib.core.camera import StereoRig
 
 #: Images narrower than this are matched 2x upsampled when ``upsample`` is None (px).
 UPSAMPLE_BELOW_WIDTH = 640

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
-from stereocalib.rig import StereoRig
 
 Range = tuple[float, float]
 

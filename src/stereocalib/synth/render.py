@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from stereocalib.rig import StereoRig
+from stereocalib.core.camera import StereoRig
 from stereocalib.synth import textures
 from stereocalib.synth.presets import STREAM_FRAME, STREAM_SENSOR, get_preset, rng, sample_rig
 from stereocalib.synth.raycast import Camera, Hits, View, take

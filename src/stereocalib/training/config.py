@@ -1,9 +1,14 @@
-"""Training configuration: one YAML file per method in ``configs/`` (keys = the fields of :class:`TrainConfig`)."""
+"""Training configuration: one YAML file per method (keys = the fields of :class:`TrainConfig`).
+
+The methods' configs ship inside the package (``stereocalib/assets/configs/NAME.yaml``), so ``--config
+sn-cpl-a`` works from any folder; a path to a YAML file of one's own works too.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, fields
+from importlib import resources
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -11,15 +16,37 @@ from typing import Any
 import yaml
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT
 from stereocalib.errors import StereocalibError
-from stereocalib.losses import LOSSES
 from stereocalib.models.backbones import BACKBONES
+from stereocalib.models.losses import LOSSES
 from stereocalib.models.networks import ARCHS, HEADS
-from stereocalib.params import OUTPUTS, PAPER_PARAMS, POINT
 
 #: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13.
 OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT}
 LR_SCHEDULES = ("constant", "onecycle", "cosine")
+
+
+def builtin_configs() -> Path:
+    """The folder of the configs that ship with the package (one ``METHOD.yaml`` per method)."""
+    return Path(str(resources.files("stereocalib.assets").joinpath("configs")))
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.stem for p in builtin_configs().glob("*.yaml"))
+
+
+def resolve_config(spec: str | PathLike) -> Path:
+    """A config given as a file path, or as the name of a built-in config (``sn-cpl-a``) -> its path."""
+    path = Path(spec)
+    if path.is_file():
+        return path
+    builtin = builtin_configs() / f"{path.name}.yaml"
+    if path.suffix == "" and path.name == str(spec) and builtin.is_file():
+        return builtin
+    raise StereocalibError(
+        f"{spec}: no such config file, and not a built-in config (built-in: {', '.join(builtin_names())})"
+    )
 
 
 @dataclass
@@ -112,12 +139,10 @@ class TrainConfig:
 
     @classmethod
     def load(cls, path: str | PathLike) -> TrainConfig:
-        """Read a YAML config file; unknown keys and bad values are errors naming the file."""
-        path = Path(path)
+        """Read a YAML config (a file, or a built-in config's name); unknown keys and bad values are errors."""
+        path = resolve_config(path)
         try:
             values = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except FileNotFoundError:
-            raise StereocalibError(f"{path}: config file not found") from None
         except (OSError, yaml.YAMLError) as e:
             raise StereocalibError(f"{path}: unreadable YAML ({e})") from None
         if not isinstance(values, dict):

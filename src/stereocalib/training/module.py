@@ -16,10 +16,10 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from stereocalib.geometry import deg, fx_to_hfov
-from stereocalib.losses import masked_mean
+from stereocalib.core.geometry import deg, fx_to_hfov
+from stereocalib.core.params import OUTPUTS
+from stereocalib.models.losses import masked_mean
 from stereocalib.models.networks import CalibrationNet
-from stereocalib.params import OUTPUTS
 from stereocalib.training.checkpoint import build_model
 from stereocalib.training.config import TrainConfig
 

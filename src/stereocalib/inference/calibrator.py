@@ -4,11 +4,11 @@
     rig = cal.predict("left.png", "right.png")     # a StereoRig at the images' own resolution
     rig.fx, rig.extra["hfov_deg"], rig.extra["uncertainty"]["fx"]
 
-The network sees both images resized to its input size (:func:`stereocalib.data.transforms.resize`); its outputs
+The network sees both images resized to its input size (:func:`stereocalib.training.transforms.resize`); its outputs
 are decoded to real units at that size and mapped back with :meth:`StereoRig.resized`, so fx, fy, u0, v0 and
 the disparity are in the caller's pixels. With the mirror test-time augmentation (default) the estimate is
 the mean of the predictions for the pair and for its mirrored-and-swapped pair (mapped back with
-:func:`stereocalib.data.transforms.mirror_rig`); the uncertainty is defined in :mod:`stereocalib.uncertainty`.
+:func:`stereocalib.training.transforms.mirror_rig`); the uncertainty is defined in :mod:`stereocalib.inference.uncertainty`.
 
 Shipped form (:func:`ship`): a folder with ``model.safetensors`` (the network's state; parameters fp16,
 buffers fp32) and ``model.json`` (format, training config, target statistics, validation statistics, source).
@@ -35,15 +35,15 @@ from tqdm import tqdm
 
 from stereocalib import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
-from stereocalib.data.transforms import mirror_rig, resize
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.images import check_pair, read_rgb
+from stereocalib.core.params import OUTPUTS, RIG_FIELDS
 from stereocalib.errors import StereocalibError
-from stereocalib.imageio import check_pair, read_rgb
+from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
 from stereocalib.models.networks import CalibrationNet
-from stereocalib.params import OUTPUTS, RIG_FIELDS
-from stereocalib.rig import StereoRig
 from stereocalib.training.checkpoint import build_model, load_checkpoint
 from stereocalib.training.config import TrainConfig
-from stereocalib.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
+from stereocalib.training.transforms import mirror_rig, resize
 
 #: Where the shipped model lives inside the package.
 SHIPPED_DIR = Path(__file__).resolve().parent / "weights"
@@ -103,9 +103,9 @@ def validation_loader(data: str | os.PathLike, input_size: tuple[int, int], batc
     """Batches of the validation split of a dataset folder, prepared as in training (no augmentation)."""
     from torch.utils.data import DataLoader
 
-    from stereocalib.data.sample import collate
-    from stereocalib.data.transforms import PrepareSample
-    from stereocalib.training.data import open_dataset
+    from stereocalib.datasets.sample import collate
+    from stereocalib.training.loaders import open_dataset
+    from stereocalib.training.transforms import PrepareSample
 
     dataset = open_dataset(data, "val", PrepareSample(input_size, 1, False))
     if len(dataset) == 0:
@@ -137,7 +137,7 @@ class Calibrator:
     """A trained calibration network ready to calibrate stereo pairs of any size.
 
     model: the network (eval mode); config: its training config (input size); stats: its validation error
-    scale (None: the training-label spread, see :mod:`stereocalib.uncertainty`); source: where it came from;
+    scale (None: the training-label spread, see :mod:`stereocalib.inference.uncertainty`); source: where it came from;
     tta: average with the mirrored-and-swapped pair (and measure their disagreement); info: checkpoint details.
     """
 
@@ -281,7 +281,7 @@ class Calibrator:
 
         Returns the rig at the images' own resolution (px, m, rad; fields the network does not predict NaN)
         with ``extra``: ``hfov_deg`` (horizontal field of view, degrees), ``uncertainty`` {parameter: 1-sigma in
-        real units, angles in radians; see :mod:`stereocalib.uncertainty` for what it means}, ``image_size``
+        real units, angles in radians; see :mod:`stereocalib.inference.uncertainty` for what it means}, ``image_size``
         [W, H], ``disparity`` (px, at the model's reference pixel), ``uncertainty_parts`` {"validation",
         "mirror"} and ``uncertainty_source``.
 
@@ -346,11 +346,11 @@ class Calibrator:
     ) -> tuple[StereoRig, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused rig, one FrameEstimate per pair).
 
-        ``pairs``: (name, left, right) tuples (as :func:`stereocalib.sequence.match_pairs` gives) or (left,
+        ``pairs``: (name, left, right) tuples (as :func:`stereocalib.inference.sequence.match_pairs` gives) or (left,
         right). A pair that cannot be used (unreadable, mismatched, too small, another size than the first
         usable frame) is skipped and reported through ``on_error(name, message)``; if none is usable, a
         StereocalibError. The fused rig's ``extra`` has ``hfov_deg``, ``uncertainty``, ``image_size`` and
-        ``frames`` (frames used); the fusion is described in :mod:`stereocalib.uncertainty`. ``refine``: each
+        ``frames`` (frames used); the fusion is described in :mod:`stereocalib.inference.uncertainty`. ``refine``: each
         frame is refined by its own geometry before fusing (see :meth:`predict`).
         """
         items = list(pairs)

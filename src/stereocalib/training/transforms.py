@@ -23,9 +23,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from stereocalib.data.sample import target_vector
-from stereocalib.params import OUTPUTS
-from stereocalib.rig import StereoRig
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS
+from stereocalib.datasets.sample import target_vector
 
 
 def mirror_rig(rig: StereoRig, width: int) -> StereoRig:

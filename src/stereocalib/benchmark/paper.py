@@ -25,7 +25,7 @@ TABLES = {
 @cache
 def paper_tables() -> dict:
     """The whole transcription: ``{"source": str, "tables": {name: {label, metric, data, caption, values}}}``."""
-    text = resources.files("stereocalib.data").joinpath("paper_tables.json").read_text(encoding="utf-8")
+    text = resources.files("stereocalib.assets").joinpath("paper_tables.json").read_text(encoding="utf-8")
     return json.loads(text)
 
 

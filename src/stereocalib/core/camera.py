@@ -3,7 +3,7 @@
 Pixel convention: pixel centres sit at integer coordinates (column u = 0 is the centre of the first
 column), so an image of width W spans u in [-0.5, W - 0.5]. Resizing by sx maps u -> (u + 0.5) sx - 0.5.
 Unknown values are NaN (e.g. KITTI gives no mount pitch); NaN propagates through every method.
-This class is plain numpy float64; :mod:`stereocalib.geometry` holds the batched torch versions.
+This class is plain numpy float64; :mod:`stereocalib.core.geometry` holds the batched torch versions.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from stereocalib.params import RIG_FIELDS
+from stereocalib.core.params import RIG_FIELDS
 
 NAN = float("nan")
 

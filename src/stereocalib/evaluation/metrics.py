@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from stereocalib.params import ANGLES, OUTPUTS, UNITS
+from stereocalib.core.params import ANGLES, OUTPUTS, UNITS
 
 HFOV_THRESHOLDS_DEG: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
 AUC_THRESHOLDS_DEG: tuple[int, ...] = (1, 5, 10)

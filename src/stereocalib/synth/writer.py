@@ -45,11 +45,11 @@ from tqdm import tqdm
 
 from stereocalib import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
-from stereocalib.data.sample import make_sample
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import RIG_FIELDS
+from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
 from stereocalib.io import cityscapes
-from stereocalib.params import RIG_FIELDS
-from stereocalib.rig import StereoRig
 from stereocalib.synth.presets import get_preset
 from stereocalib.synth.splits import BLOCK, SHARES, SPLITS, assign_splits, check_protocol
 
@@ -534,7 +534,7 @@ def read_labels(root: str | os.PathLike) -> pd.DataFrame:
 
 
 class SyntheticDataset(Dataset):
-    """A synthetic dataset folder as a torch Dataset of :func:`stereocalib.data.sample.make_sample` dicts.
+    """A synthetic dataset folder as a torch Dataset of :func:`stereocalib.datasets.sample.make_sample` dicts.
 
     ``split``: "train", "val", "test" or None (all pairs). Labels come from labels.csv (the rig at the stored
     image size), images and the disparity map from the PNGs (invalid disparity -> NaN). ``meta`` of a sample: id,

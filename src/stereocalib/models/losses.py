@@ -6,7 +6,7 @@ Baseline: the mean over outputs of the MAE between standardised predictions and 
 
 Camera Projection Loss, separated per parameter (paper Eq. 7): for each predicted camera-model parameter p
 (fx, fy, u0, v0, baseline, disparity, tx, ty, tz, pitch, yaw, roll) the term L_p back-projects the sample's
-points through the camera model (paper Eq. 4a-5c, :func:`stereocalib.geometry.pixel_to_vehicle`) with *only p*
+points through the camera model (paper Eq. 4a-5c, :func:`stereocalib.core.geometry.pixel_to_vehicle`) with *only p*
 taken from the prediction and every other parameter from the ground truth, and compares the 3D points with the
 ground-truth ones. The point terms L_X, L_Y, L_Z compare the predicted reference point directly.
 
@@ -34,8 +34,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from stereocalib.geometry import pixel_to_vehicle
-from stereocalib.params import ALL_PARAMS, OUTPUTS, POINT
+from stereocalib.core.geometry import pixel_to_vehicle
+from stereocalib.core.params import ALL_PARAMS, OUTPUTS, POINT
 
 #: Inputs of the camera model, in the order the CPL layers take them (OUTPUTS order).
 CAMERA_PARAMS: tuple[str, ...] = ALL_PARAMS

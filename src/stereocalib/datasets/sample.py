@@ -4,7 +4,7 @@ Keys of a sample:
 - ``left``, ``right``: float32 tensors (3, H, W) in [0, 1].
 - ``disparity``: float32 tensor (H, W) in px, NaN where invalid, or None when the dataset has none.
 - ``rig``: a :class:`stereocalib.StereoRig` at the sample's own resolution (NaN where unknown).
-- ``target``: float32 tensor (len(OUTPUTS),) in :data:`stereocalib.params.OUTPUTS` order: the rig fields and
+- ``target``: float32 tensor (len(OUTPUTS),) in :data:`stereocalib.core.params.OUTPUTS` order: the rig fields and
   the disparity at the reference pixel, then the reference pixel's vehicle-frame point X, Y, Z; real units
   (px, m, rad); NaN where unknown.
 - ``ref``: float32 tensor (2,) = (u_ref, v_ref) in px (NaN if the dataset has no reference pixel).
@@ -20,8 +20,8 @@ import numpy as np
 import torch
 from torch.utils.data import default_collate
 
-from stereocalib.params import OUTPUTS
-from stereocalib.rig import StereoRig
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS
 
 NAN = float("nan")
 

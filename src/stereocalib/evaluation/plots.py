@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from stereocalib.atomic import atomic_open  # noqa: E402
-from stereocalib.params import ANGLES, UNITS  # noqa: E402
+from stereocalib.core.params import ANGLES, UNITS  # noqa: E402
 
 
 def _display(name: str, values: np.ndarray) -> tuple[np.ndarray, str]:

@@ -17,7 +17,7 @@ Without validation statistics (a training checkpoint loaded without validation d
 the spread of the training labels (the error of knowing only the prior), an upper bound.
 
 Fusing the frames of a sequence: values by inverse-variance weights w_i (normalised to sum 1;
-:func:`stereocalib.refine.fusion.fuse_many`). The fused variance is that of the weighted mean when the mirror
+:func:`stereocalib.core.fusion.fuse_many`). The fused variance is that of the weighted mean when the mirror
 parts m_i are independent and the validation parts v_i correlate with rho between frames of one drive:
 r^2 sum w_i^2 (m_i^2 + (1 - rho) v_i^2) + rho (sum w_i v_i)^2, with r >= 1 the Birge ratio sqrt(chi^2 / (N - 1))
 (frames that disagree more than their sigmas say widen the independent part). rho is measured on the validation
@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from stereocalib.core.fusion import fuse_many
 from stereocalib.models.targets import from_scale_free, to_scale_free
-from stereocalib.refine.fusion import fuse_many
 
 #: Standard deviation of a Gaussian per unit of its mean absolute error.
 GAUSSIAN_SIGMA_PER_MAE = math.sqrt(math.pi / 2.0)

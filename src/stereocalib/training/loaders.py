@@ -1,6 +1,6 @@
 """Training data: the DataModule over a dataset folder, and the label statistics the targets are fitted on.
 
-Sample preparation (resizing, dense CPL points, the mirror augmentation) is :mod:`stereocalib.data.transforms`.
+Sample preparation (resizing, dense CPL points, the mirror augmentation) is :mod:`stereocalib.training.transforms`.
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader
 
-from stereocalib.data.sample import collate, target_vector
-from stereocalib.data.transforms import PrepareSample
+from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import OUTPUTS, RIG_FIELDS
+from stereocalib.datasets.sample import collate, target_vector
 from stereocalib.errors import StereocalibError
-from stereocalib.params import OUTPUTS, RIG_FIELDS
-from stereocalib.rig import StereoRig
 from stereocalib.training.config import TrainConfig
+from stereocalib.training.transforms import PrepareSample
 
 
 def open_dataset(
@@ -29,9 +29,9 @@ def open_dataset(
     towns=None,
     synth_right: bool = False,
 ):
-    """A dataset folder (the synthetic format of :mod:`stereocalib.synth.dataset`) as a Dataset; ``towns`` keeps
+    """A dataset folder (the synthetic format of :mod:`stereocalib.synth.writer`) as a Dataset; ``towns`` keeps
     only those town styles, ``synth_right`` synthesises the right views from the left ones."""
-    from stereocalib.synth.dataset import SyntheticDataset
+    from stereocalib.synth.writer import SyntheticDataset
 
     return SyntheticDataset(root, split=split, cache=cache, transform=transform, towns=towns, synth_right=synth_right)
 
@@ -52,7 +52,7 @@ def label_targets(dataset) -> tuple[torch.Tensor, torch.Tensor]:
 
 def check_split_protocol(root: str | os.PathLike, protocol: str | None) -> str:
     """The dataset's split protocol (meta.json); an error if ``protocol`` is given and differs."""
-    from stereocalib.synth.dataset import read_meta
+    from stereocalib.synth.writer import read_meta
 
     actual = read_meta(root).get("split", {}).get("protocol")
     if protocol is not None and protocol != actual:
