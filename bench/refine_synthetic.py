@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.evaluation.refined import evaluate_geometric, geometric_prior, pose_fallback, write_results
 from stereocalib.refine import fit_ground
-from stereocalib.synth.writer import SyntheticDataset
 
 
 def _line(label: str, pitch_deg: np.ndarray, roll_deg: np.ndarray, tz_m: np.ndarray, extra: str = "") -> str:

@@ -20,8 +20,8 @@ import numpy as np
 from tqdm import tqdm
 
 from stereocalib.atomic import atomic_write_text
+from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.inference.calibrator import Calibrator
-from stereocalib.synth.writer import SyntheticDataset
 
 
 def error_row(rig, truth) -> dict[str, float]:

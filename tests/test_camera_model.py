@@ -10,8 +10,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stereocalib import StereoRig, geometry
+from stereocalib import StereoRig
+from stereocalib.core import geometry
 from stereocalib.core.params import RIG_FIELDS
+from stereocalib.io import cityscapes
 
 #: A real Cityscapes camera file (the values published with the dataset's camera JSONs).
 CITYSCAPES = {
@@ -90,8 +92,8 @@ def test_positive_pitch_looks_down():
 
 
 def test_cityscapes_ground_point_20m():
-    rig = StereoRig.from_cityscapes_json(CITYSCAPES)
-    assert rig.to_cityscapes_json() == CITYSCAPES
+    rig = cityscapes.from_dict(CITYSCAPES)
+    assert cityscapes.to_dict(rig) == CITYSCAPES
     u, v, d = rig.vehicle_to_pixel(20.0, 0.0, 0.0)
     # Independent check: the point in the camera frame by hand, then the pinhole formulas.
     p = np.array([20.0 - 1.7, -0.1, -1.22])
@@ -111,19 +113,19 @@ def test_cityscapes_file_round_trip(tmp_path):
 
     src = tmp_path / "aachen_000000_000019_camera.json"
     src.write_text(json.dumps(CITYSCAPES, indent=4))
-    rig = StereoRig.from_cityscapes_json(src)
+    rig = cityscapes.read(src)
     assert (rig.fx, rig.fy, rig.u0, rig.v0) == (2262.52, 2265.3017905988554, 1096.98, 513.137)
     assert (rig.baseline, rig.tx, rig.ty, rig.tz) == (0.209313, 1.7, 0.1, 1.22)
     assert (rig.pitch, rig.roll, rig.yaw) == (0.038, 0.0, -0.0195)
     out = tmp_path / "out.json"
-    rig.to_cityscapes_json(out)
+    cityscapes.write(rig, out)
     assert json.loads(out.read_text()) == CITYSCAPES
-    assert StereoRig.from_cityscapes_json(out) == rig
+    assert cityscapes.read(out) == rig
 
 
 def test_scaled_matches_projection_at_both_resolutions():
     """2048x1024 -> 256x128: the scaled rig predicts where the same 3D point lands in the small image."""
-    rig = StereoRig.from_cityscapes_json(CITYSCAPES)
+    rig = cityscapes.from_dict(CITYSCAPES)
     small = rig.resized((2048, 1024), (256, 128))
     s = 256 / 2048
     assert small.fx == pytest.approx(2262.52 * s)
@@ -138,7 +140,7 @@ def test_scaled_matches_projection_at_both_resolutions():
 
 
 def test_cropped_shifts_principal_point():
-    rig = StereoRig.from_cityscapes_json(CITYSCAPES)
+    rig = cityscapes.from_dict(CITYSCAPES)
     crop = rig.cropped(100, 40)
     u, v, d = rig.vehicle_to_pixel(20.0, 1.0, 0.0)
     uc, vc, dc = crop.vehicle_to_pixel(20.0, 1.0, 0.0)

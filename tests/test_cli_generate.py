@@ -5,6 +5,7 @@ import pytest
 import stereocalib.synth.writer as ds
 from stereocalib.cli import main
 from stereocalib.cli.generate import parse_size
+from stereocalib.datasets.synthetic import SyntheticDataset
 from test_synth_dataset import fake_render
 
 
@@ -50,7 +51,7 @@ def test_generate_resume_and_refuse(tmp_path, capsys, fake):
     assert generate("--pairs", "6", "--size", "12x8", "--seed", "5", "--workers", "2", "--out", out) == 0
     line = capsys.readouterr().out
     assert line.count("\n") == 1 and "6 pairs (6 rendered, 0 already there)" in line and "train" in line
-    assert len(ds.SyntheticDataset(out)) == 6
+    assert len(SyntheticDataset(out)) == 6
     assert generate("--pairs", "6", "--size", "12x8", "--seed", "5", "--out", out) == 0
     assert "(0 rendered, 6 already there)" in capsys.readouterr().out
     assert generate("--pairs", "6", "--size", "12x8", "--seed", "6", "--out", out) == 2
@@ -64,7 +65,7 @@ def test_generate_from_reuses_images_under_another_split(tmp_path, capsys, fake)
     capsys.readouterr()
     assert generate("--from", src, "--split", "frames", "--out", out) == 0
     assert "20 pairs (0 rendered" in capsys.readouterr().out
-    assert ds.read_meta(out)["split"]["protocol"] == "frames" and len(ds.SyntheticDataset(out)) == 20
+    assert ds.read_meta(out)["split"]["protocol"] == "frames" and len(SyntheticDataset(out)) == 20
     assert generate("--split", "frames", "--out", str(tmp_path / "x")) == 2
     assert "--pairs is required" in capsys.readouterr().err
     assert generate("--from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "y")) == 2

@@ -95,7 +95,7 @@ def test_wrong_root_names_the_path(tmp_path, kind):
 
 
 def test_synthetic_kind_delegates_to_the_synthetic_dataset(tmp_path):
-    from stereocalib.synth.writer import SyntheticDataset
+    from stereocalib.datasets.synthetic import SyntheticDataset
 
     assert datasets.dataset_class("synthetic") is SyntheticDataset
 

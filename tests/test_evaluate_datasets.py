@@ -70,7 +70,8 @@ def test_evaluate_arguments_are_checked(tmp_path, checkpoint, capsys):
 
 
 def test_synthetic_towns_and_synth_right(tmp_path, checkpoint):
-    from stereocalib.synth.writer import SyntheticDataset, write_dataset
+    from stereocalib.datasets.synthetic import SyntheticDataset
+    from stereocalib.synth.writer import write_dataset
 
     root = tmp_path / "synth"
     write_dataset(root, "driving", 60, seed=2, size=(64, 32), split="frames", antialias=1, progress=False)

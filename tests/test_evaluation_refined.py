@@ -164,7 +164,7 @@ class _ShiftedCalibrator:
 
 
 def test_hybrid_fuses_network_prior_with_geometry(dataset):
-    from stereocalib.synth.writer import SyntheticDataset
+    from stereocalib.datasets.synthetic import SyntheticDataset
 
     samples = SyntheticDataset(dataset)
     truth = {int(as_uint8(s["left"]).sum()): s["rig"] for s in samples}
@@ -244,7 +244,7 @@ def average_checkpoint(dataset, tmp_path_factory):
     target codec fitted on the dataset): the Average-FoV predictor in the network's clothes."""
     import torch
 
-    from stereocalib.synth.writer import SyntheticDataset
+    from stereocalib.datasets.synthetic import SyntheticDataset
     from stereocalib.training.checkpoint import build_model
     from stereocalib.training.config import TrainConfig
 
@@ -300,8 +300,8 @@ def test_refine_adds_prior_intrinsic_uncertainty_to_the_ground_fit(dataset):
     # refine's ground fit measures the horizon row and the height in baselines: an uncertain prior v0 or baseline
     # makes the geometric pitch or height uncertain too, which the fusion must know (else a network's baseline
     # error passes straight into the fused height).
+    from stereocalib.datasets.synthetic import SyntheticDataset
     from stereocalib.refine import refine
-    from stereocalib.synth.writer import SyntheticDataset
 
     sample = SyntheticDataset(dataset)[0]
     rig = sample["rig"]

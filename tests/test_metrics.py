@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from stereocalib import metrics as m
+from stereocalib.evaluation import metrics as m
 
 NAN = math.nan
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image
 
-from stereocalib import plots
+from stereocalib.evaluation import plots
 
 
 def test_figures_written(tmp_path):

@@ -259,7 +259,7 @@ def test_degenerate_pairs_fall_back_to_prior(kind):
     assert res.sigma["pitch"] == 0.02 and not res.diagnostics["ground"]["reliable"]
     unrectified = refine(left, right, prior, rectified=False)
     assert any("essential-matrix pose not used" in w for w in unrectified.warnings)
-    assert "right_camera" not in unrectified.rig.extra and unrectified.rig.tz == 1.4
+    assert not unrectified.diagnostics["essential"]["reliable"] and unrectified.rig.tz == 1.4
 
 
 def test_refine_rejects_prior_without_intrinsics():
@@ -316,7 +316,7 @@ def test_essential_feature_path_on_rendered_pair():
     assert np.allclose(np.degrees([pose.pitch, pose.yaw, pose.roll]), angles, atol=0.5)
     assert pose.direction() @ np.array([0.0, -1.0, 0.0]) > math.cos(10 * DEG)
     res = refine(left, right, RIG, rectified=False)
-    assert res.rig.extra["right_camera"]["ty"] == pytest.approx(-RIG.baseline, abs=0.1)
+    assert res.diagnostics["right_camera"]["ty"] == pytest.approx(-RIG.baseline, abs=0.1)
     assert any("rectified pair" in w for w in res.warnings)
 
 

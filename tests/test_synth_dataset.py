@@ -19,7 +19,9 @@ import stereocalib.synth.writer as ds
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import RIG_FIELDS
 from stereocalib.datasets.sample import target_vector
+from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.errors import StereocalibError
+from stereocalib.io import cityscapes
 from stereocalib.synth.render import RenderedSample
 from stereocalib.synth.splits import BLOCK, SPLITS, assign_splits
 
@@ -132,7 +134,7 @@ def test_folder_layout_and_labels_are_bit_exact(reference):
             assert row[k] == getattr(truth.rig, k)  # repr-exact floats, not approximately
         assert (row["disparity"], row["u_ref"], row["v_ref"]) == (truth.d_ref, truth.u_ref, truth.v_ref)
         assert (row["episode"], row["frame"], row["town"]) == (truth.episode, truth.frame, truth.town)
-        camera = StereoRig.from_cityscapes_json(reference / "camera" / f"{i:06d}.json")
+        camera = cityscapes.read(reference / "camera" / f"{i:06d}.json")
         assert camera == truth.rig and camera.extra["sample"]["split"] == row["split"]
     assert list(labels["split"]) == assign_splits("frames", 5, range(10), labels["episode"].tolist())
 
@@ -316,7 +318,7 @@ def test_resplit_refuses_unfinished_or_mismatched_folders(tmp_path):
 
 # --- reader ---------------------------------------------------------------------------------------------------
 def test_reader_yields_samples_with_the_source_labels(reference):
-    data = ds.SyntheticDataset(reference)
+    data = SyntheticDataset(reference)
     assert len(data) == 10
     W, H = SIZE
     for i in range(10):
@@ -336,7 +338,7 @@ def test_reader_yields_samples_with_the_source_labels(reference):
         assert s["meta"]["id"] == f"{i:06d}" and s["meta"]["episode"] == truth.episode
         assert (s["meta"]["frame"], s["meta"]["town"]) == (truth.frame, truth.town)
         assert Path(s["meta"]["left"]) == reference / "left" / f"{i:06d}.png"
-    parts = {split: ds.SyntheticDataset(reference, split=split) for split in SPLITS}
+    parts = {split: SyntheticDataset(reference, split=split) for split in SPLITS}
     assert sum(len(p) for p in parts.values()) == 10
     for split, part in parts.items():
         assert all(part[j]["meta"]["split"] == split for j in range(len(part)))
@@ -351,30 +353,30 @@ def test_reader_cache_and_transform(reference):
         calls.append(sample["meta"]["id"])
         return {**sample, "left": sample["left"].flip(-1)}
 
-    cached = ds.SyntheticDataset(reference, cache=True, transform=flip)
+    cached = SyntheticDataset(reference, cache=True, transform=flip)
     first, second = cached[3], cached[3]
     assert cached._cache is not None and list(cached._cache) == [3]  # decoded once, kept
     assert calls == ["000003", "000003"]
     torch.testing.assert_close(first["left"], second["left"])
-    plain = ds.SyntheticDataset(reference)[3]
+    plain = SyntheticDataset(reference)[3]
     torch.testing.assert_close(first["left"], plain["left"].flip(-1))
     torch.testing.assert_close(cached._cache[3]["left"], plain["left"])  # the cached sample is untouched
 
 
 def test_reader_errors_name_the_path(tmp_path, reference):
     with pytest.raises(StereocalibError, match="no such dataset folder"):
-        ds.SyntheticDataset(tmp_path / "nowhere")
+        SyntheticDataset(tmp_path / "nowhere")
     with pytest.raises(StereocalibError, match="meta.json"):
-        ds.SyntheticDataset(tmp_path)
+        SyntheticDataset(tmp_path)
     root = tmp_path / "data"
     write(root, pairs=3)
     (root / "right" / "000001.png").unlink()
-    data = ds.SyntheticDataset(root)
+    data = SyntheticDataset(root)
     data[0]
     with pytest.raises(StereocalibError, match=str(root / "right" / "000001.png")):
         data[1]
     with pytest.raises(StereocalibError, match="unknown split"):
-        ds.SyntheticDataset(root, split="validation")
+        SyntheticDataset(root, split="validation")
     (root / "labels.csv").unlink()
     with pytest.raises(StereocalibError, match="labels.csv"):
         ds.read_labels(root)
@@ -397,7 +399,7 @@ def test_real_renderer_end_to_end(tmp_path):
     ds.write_dataset(two, "driving", pairs=4, seed=seed, size=size, workers=2, progress=False, chunk=1)
     assert_same_folders(one, two)
     assert ds.read_meta(one)["generator"]["stereocalib"]
-    data = ds.SyntheticDataset(one)
+    data = SyntheticDataset(one)
     for i, truth in enumerate(render_samples("driving", seed, range(4), size=size)):
         s = data[i]
         assert s["left"].shape == (3, 16, 32) and s["disparity"].shape == (16, 32)

@@ -1,16 +1,23 @@
-"""stereocalib: targetless stereo rig calibration (Camera Projection Loss networks plus stereo geometry)."""
+"""stereocalib: targetless stereo rig calibration (Camera Projection Loss networks plus stereo geometry).
 
-from stereocalib.core.camera import StereoRig
+The public names load lazily, so ``import stereocalib`` (and ``stereocalib --help``) stays instant.
+"""
+
 from stereocalib.errors import StereocalibError
 
 __version__ = "0.1.0"
-__all__ = ["StereoRig", "StereocalibError", "Calibrator", "__version__"]
+__all__ = ["Calibration", "Calibrator", "StereoRig", "StereocalibError", "__version__"]
+
+_LAZY = {
+    "StereoRig": "stereocalib.core.camera",
+    "Calibration": "stereocalib.inference.calibration",
+    "Calibrator": "stereocalib.inference.calibrator",
+}
 
 
 def __getattr__(name: str):
-    # Calibrator pulls in torch models; load it lazily so `import stereocalib` stays light.
-    if name == "Calibrator":
-        from stereocalib.inference.calibrator import Calibrator
+    if name in _LAZY:
+        import importlib
 
-        return Calibrator
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'stereocalib' has no attribute {name!r}")

@@ -7,7 +7,6 @@ from pathlib import Path
 
 from stereocalib.benchmark.protocols import PAPER_METHODS, PROTOCOLS, SIZES
 from stereocalib.benchmark.runner import GEOMETRY_METHODS, BenchmarkRunner
-from stereocalib.benchmark.tables import write_tables
 from stereocalib.errors import StereocalibError
 
 
@@ -44,6 +43,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from stereocalib.benchmark.tables import write_tables
+
     size = SIZES["quick" if args.quick else "full"]
     overrides = {
         k: v

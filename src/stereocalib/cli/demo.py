@@ -11,7 +11,6 @@ import math
 import sys
 from importlib import resources
 
-from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 
 
@@ -35,11 +34,14 @@ def run(args) -> int:
     from stereocalib.inference.calibrator import Calibrator
 
     files = example_files()
-    truth = StereoRig.from_cityscapes_json(files["camera"])
+    from stereocalib.io import cityscapes
+
+    truth = cityscapes.read(files["camera"])
     calibrator = Calibrator.load(args.model)
-    rig = calibrator.predict(files["left"], files["right"], refine=not args.no_refine)
+    result = calibrator.predict(files["left"], files["right"], refine=not args.no_refine)
+    rig = result.rig
     out = sys.stdout
-    w, h = rig.extra["image_size"]
+    w, h = result.image_size
     print(
         f"stereocalib demo: the bundled {w}x{h} pair ({files['left']}), model "
         f"{args.model or 'shipped'}{'' if args.no_refine else ', refined by the ground plane'}",
@@ -49,14 +51,14 @@ def run(args) -> int:
     for name in RIG_FIELDS:
         scale, unit = (math.degrees(1.0), "deg") if name in ANGLES else (1.0, UNITS[name])
         value, true = getattr(rig, name) * scale, getattr(truth, name) * scale
-        sigma = rig.extra["uncertainty"].get(name, math.nan) * scale
+        sigma = result.sigma.get(name, math.nan) * scale
         print(f"  {name:<10}{value:>11.3f}{sigma:>10.3f}{true:>11.3f}{value - true:>+10.3f}  {unit}", file=out)
     print(
-        f"  {'hfov':<10}{rig.extra['hfov_deg']:>11.2f}{'':>10}{math.degrees(truth.hfov(w)):>11.2f}"
-        f"{rig.extra['hfov_deg'] - math.degrees(truth.hfov(w)):>+10.2f}  deg",
+        f"  {'hfov':<10}{result.hfov_deg:>11.2f}{'':>10}{math.degrees(truth.hfov(w)):>11.2f}"
+        f"{result.hfov_deg - math.degrees(truth.hfov(w)):>+10.2f}  deg",
         file=out,
     )
-    refine = rig.extra.get("refine")
+    refine = result.diagnostics.get("refine")
     if refine:
         state = "used" if refine["used"] else "not used"
         print(

@@ -55,7 +55,7 @@ def run(args) -> int:
     if not args.onnx and not args.ship:
         raise StereocalibError("nothing to do: give --onnx FILE and/or --ship DIR")
     if args.ship:
-        from stereocalib.inference.calibrator import ship
+        from stereocalib.training.shipping import ship
 
         if args.checkpoint is None:
             raise StereocalibError("--ship needs --checkpoint (the training checkpoint to ship)")

@@ -21,7 +21,6 @@ import math
 import sys
 from typing import Any
 
-from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 from stereocalib.errors import StereocalibError
 from stereocalib.io import FORMATS
@@ -68,58 +67,28 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None
-
-
-def _json_safe(value: Any) -> Any:
-    """Nested dicts/lists with non-finite floats replaced by None (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return _finite(value) if isinstance(value, float) else value
-
-
-def result_rig(rig: StereoRig, model: str) -> StereoRig:
-    """The rig with the output's extra keys: hfov_deg, uncertainty (NaN -> null), image_size, model[, frames]."""
-    w, h = rig.extra["image_size"]
-    extra: dict[str, Any] = {
-        "hfov_deg": rig.extra["hfov_deg"],
-        "uncertainty": {k: _finite(v) for k, v in rig.extra["uncertainty"].items() if k in RIG_FIELDS},
-        "image_size": {"width": w, "height": h},
-        "model": model,
-    }
-    if "frames" in rig.extra:
-        extra["frames"] = rig.extra["frames"]
-    if "refine" in rig.extra:
-        extra["refine"] = _json_safe(rig.extra["refine"])
-    return StereoRig(**rig.to_dict(), extra=extra)
-
-
-def summary(rig: StereoRig, what: str, model: str, source: str) -> str:
-    """Readable lines: each parameter with its 1-sigma, angles in degrees, then the HFoV."""
-    w, h = rig.extra["image_size"]["width"], rig.extra["image_size"]["height"]
+def summary(result, what: str) -> str:
+    """Readable lines: each parameter with its 1-sigma, angles in degrees, the HFoV, the refinement, warnings."""
+    w, h = result.image_size
     lines = [
-        f"stereocalib predict: {what}, {w}x{h} px, model {model}",
+        f"stereocalib predict: {what}, {w}x{h} px, model {result.diagnostics.get('model')}",
         f"  {'parameter':<10}{'value':>12}{'1-sigma':>12}",
     ]
     for name in RIG_FIELDS:
-        value, sigma = getattr(rig, name), rig.extra["uncertainty"].get(name)
+        value, sigma = getattr(result.rig, name), result.sigma.get(name, math.nan)
         unit = "deg" if name in ANGLES else UNITS[name]
         scale = math.degrees(1.0) if name in ANGLES else 1.0
-        sigma_text = "-" if sigma is None else f"{sigma * scale:.4g}"
+        sigma_text = f"{sigma * scale:.4g}" if math.isfinite(sigma) else "-"
         lines.append(f"  {name:<10}{value * scale:>12.4f}{sigma_text:>12} {unit}")
-    lines.append(f"  {'hfov':<10}{rig.extra['hfov_deg']:>12.4f}{'':>12} deg")
-    lines.append(f"  1-sigma from: {source}; see `stereocalib predict --help`")
-    refine = rig.extra.get("refine")
-    if refine:
-        if refine["used"]:
-            lines.append(
-                f"  refined by the ground plane: inlier ratio {refine['inlier_ratio']:.2f}, residual "
-                f"{refine['residual_m'] * 100:.1f} cm"
-            )
-        lines += [f"  warning: {w}" for w in refine["warnings"]]
+    lines.append(f"  {'hfov':<10}{result.hfov_deg:>12.4f}{'':>12} deg")
+    lines.append(f"  1-sigma from: {result.diagnostics.get('uncertainty_source')}; see `stereocalib predict --help`")
+    fit = result.diagnostics.get("refine")
+    if fit and fit["used"]:
+        lines.append(
+            f"  refined by the ground plane: inlier ratio {fit['inlier_ratio']:.2f}, residual "
+            f"{fit['residual_m'] * 100:.1f} cm"
+        )
+    lines += [f"  warning: {w}" for w in result.warnings]
     return "\n".join(lines)
 
 
@@ -133,13 +102,15 @@ def per_frame_csv(frames) -> str:
     for f in frames:
         row: dict[str, Any] = {
             "frame": f.name,
-            "status": "ok" if f.rig is not None else "skipped",
+            "status": "ok" if f.calibration is not None else "skipped",
             "error": f.error or "",
         }
-        if f.rig is not None:
-            row.update({n: repr(float(getattr(f.rig, n, f.rig.extra.get(n, math.nan)))) for n in names})
-            row["hfov_deg"] = repr(f.rig.extra["hfov_deg"])
-            row.update({f"sigma_{n}": repr(float(f.rig.extra["uncertainty"].get(n, math.nan))) for n in names})
+        if f.calibration is not None:
+            c = f.calibration
+            values = {**c.rig.to_dict(), "disparity": c.disparity}
+            row.update({n: repr(float(values[n])) for n in names})
+            row["hfov_deg"] = repr(c.hfov_deg)
+            row.update({f"sigma_{n}": repr(float(c.sigma.get(n, math.nan))) for n in names})
         writer.writerow(row)
     return text.getvalue()
 
@@ -171,33 +142,31 @@ def run(args) -> int:
     from stereocalib.inference.calibrator import Calibrator
 
     calibrator = Calibrator.load(args.model, tta=not args.no_mirror)
-    model = str(args.model) if args.model else "shipped"
     if sequence:
         from tqdm import tqdm
 
         def report(name: str, message: str) -> None:
             tqdm.write(f"stereocalib predict: skipped frame {name}: {message}", file=sys.stderr)
 
-        rig, frames = calibrator.predict_sequence(
+        result, frames = calibrator.predict_sequence(
             [(n, str(a), str(b)) for n, a, b in pairs], progress=not args.json, on_error=report, refine=args.refine
         )
-        skipped = sum(f.rig is None for f in frames)
+        skipped = sum(f.calibration is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"
         if args.per_frame:
             atomic_write_text(args.per_frame, per_frame_csv(frames))
     else:
-        rig = calibrator.predict(left, right, refine=args.refine)
+        result = calibrator.predict(left, right, refine=args.refine)
 
-    out = result_rig(rig, model)
-    w, h = out.extra["image_size"]["width"], out.extra["image_size"]["height"]
+    w, h = result.image_size
     if args.out:
-        write_calibration(out, args.out, args.format, width=w, height=h)
-    if args.format == "cityscapes" or args.out:
-        print(json.dumps(out.to_cityscapes_json(), indent=2))
+        write_calibration(result.rig, args.out, args.format, width=w, height=h)
+    if args.json or args.out or args.format == "cityscapes":
+        print(json.dumps(result.to_json(), indent=2, allow_nan=False))
     else:
-        print(dumps_calibration(out, args.format, width=w, height=h), end="")
+        print(dumps_calibration(result.rig, args.format, width=w, height=h), end="")
     if not args.json:
-        print(summary(out, what, model, calibrator.stats.source), file=sys.stderr)
+        print(summary(result, what), file=sys.stderr)
         if args.out:
             print(f"wrote {args.out} ({args.format})", file=sys.stderr)
     return 0

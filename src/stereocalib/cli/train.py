@@ -28,7 +28,8 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="train a calibration network", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--config",
-        help="a built-in method config (sn-cpl-a, mn-cpl-a, ...) or a YAML file; optional with --resume (RUN/config.yaml)",
+        help="a built-in method config (sn-cpl-a, mn-cpl-a, ...) or a YAML file; optional with --resume "
+        "(RUN/config.yaml)",
     )
     p.add_argument("--data", required=True, help="dataset folder (stereocalib generate)")
     p.add_argument("--out", required=True, help="run folder to create (or resume with --resume)")
@@ -196,7 +197,8 @@ def _fit_average(module, datamodule, out: Path) -> dict[str, Any]:
     checkpoint format (best.ckpt = last.ckpt) so evaluate, predict and export treat it like any model."""
     import torch
 
-    from stereocalib.training.checkpoint import PREFIX, load_checkpoint
+    from stereocalib.models.config import CHECKPOINT_PREFIX as PREFIX
+    from stereocalib.training.checkpoint import load_checkpoint
     from stereocalib.training.loaders import label_targets
     from stereocalib.training.module import validation_error
 

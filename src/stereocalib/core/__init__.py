@@ -2,9 +2,5 @@
 
 ``params`` (parameter names, units and orders), ``camera`` (:class:`StereoRig`, numpy), ``geometry`` (the same
 model batched and differentiable in torch), ``images`` (decoding and resizing images), ``fusion``
-(inverse-variance fusion). Importing this package loads numpy only.
+(inverse-variance fusion). Importing this package loads nothing; ``params`` needs no numpy.
 """
-
-from stereocalib.core.camera import StereoRig
-
-__all__ = ["StereoRig"]

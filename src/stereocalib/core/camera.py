@@ -1,17 +1,25 @@
-"""`StereoRig`: one rectified stereo rig's calibration in the project's frames (DESIGN section 1).
+"""`StereoRig`: one rectified stereo rig's calibration in the project's frames (docs/design.md section 1).
 
 Pixel convention: pixel centres sit at integer coordinates (column u = 0 is the centre of the first
 column), so an image of width W spans u in [-0.5, W - 0.5]. Resizing by sx maps u -> (u + 0.5) sx - 0.5.
 Unknown values are NaN (e.g. KITTI gives no mount pitch); NaN propagates through every method.
 This class is plain numpy float64; :mod:`stereocalib.core.geometry` holds the batched torch versions.
+
+Mirroring (:meth:`StereoRig.mirrored`). Flipping both images left-right and swapping them is again a rectified
+pair: what the mirror image of the rig sees in the mirror image of the world (vehicle frame reflected by
+M = diag(1, -1, 1)). The new left camera is the mirror of the old *right* camera, so for images W px wide:
+fx, fy, v0, baseline, pitch are unchanged; u0 -> W - 1 - u0; R' = M R M (yaw -> -yaw, roll -> -roll); the
+position t' = M t + b R' (0, 1, 0) (with yaw = roll = 0: ty -> b - ty). A left-image pixel (u, v) with disparity
+d moves to (W - 1 - u + d, v) with the same d; its 3D point (X, Y, Z) becomes (X, -Y, Z).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from os import PathLike
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -36,6 +44,17 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def hfov(fx, width):
+    """Horizontal field of view 2 atan(W / 2 fx) in radians (fx, W in px; numpy arrays or floats).
+
+    fx <= 0 has no field of view: NaN. The torch version is :func:`stereocalib.core.geometry.fx_to_hfov`.
+    """
+    fx, width = np.asarray(fx, dtype=np.float64), np.asarray(width, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(fx > 0, 2.0 * np.arctan(width / (2.0 * np.where(fx > 0, fx, 1.0))), np.nan)
+    return float(out) if out.ndim == 0 else out
+
+
 @dataclass(frozen=True)
 class StereoRig:
     """Rectified stereo rig: left-camera intrinsics (px), baseline (m) and mount pose in the vehicle frame.
@@ -56,11 +75,13 @@ class StereoRig:
     pitch: float = NAN
     yaw: float = NAN
     roll: float = NAN
-    extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: What a calibration file held beyond the rig (image size, unknown JSON keys), read-only; see stereocalib.io.
+    extra: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in RIG_FIELDS:
             object.__setattr__(self, name, float(getattr(self, name)))
+        object.__setattr__(self, "extra", MappingProxyType(dict(self.extra)))
 
     # --- plain data --------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, float]:
@@ -122,12 +143,12 @@ class StereoRig:
         return self.u0 - self.fx * y * inv, self.v0 - self.fy * z * inv, self.fx * self.baseline * inv
 
     def hfov(self, width: float) -> float:
-        """Horizontal field of view 2 atan(W / 2 fx), radians."""
-        return 2.0 * math.atan(width / (2.0 * self.fx))
+        """Horizontal field of view 2 atan(W / 2 fx), radians (see :func:`hfov`)."""
+        return hfov(self.fx, width)
 
     def vfov(self, height: float) -> float:
         """Vertical field of view 2 atan(H / 2 fy), radians."""
-        return 2.0 * math.atan(height / (2.0 * self.fy))
+        return hfov(self.fy, height)
 
     # --- image transforms --------------------------------------------------------------------------------
     def scaled(self, sx: float, sy: float | None = None) -> StereoRig:
@@ -145,18 +166,9 @@ class StereoRig:
         """The rig for a crop whose top-left pixel is (x0, y0) of the original image."""
         return self.replace(u0=self.u0 - x0, v0=self.v0 - y0)
 
-    # --- files -------------------------------------------------------------------------------------------
-    @classmethod
-    def from_cityscapes_json(cls, source: str | PathLike | dict) -> StereoRig:
-        """Read a Cityscapes camera JSON (a path or the parsed dict)."""
-        from stereocalib.io import cityscapes
-
-        return cityscapes.read(source) if not isinstance(source, dict) else cityscapes.from_dict(source)
-
-    def to_cityscapes_json(self, path: str | PathLike | None = None) -> dict:
-        """The Cityscapes camera JSON dict; written atomically to ``path`` if given."""
-        from stereocalib.io import cityscapes
-
-        if path is not None:
-            cityscapes.write(self, path)
-        return cityscapes.to_dict(self)
+    def mirrored(self, width: int) -> StereoRig:
+        """The rig of the mirrored-and-swapped pair of images ``width`` px wide (module docstring)."""
+        mirrored = self.replace(u0=width - 1 - self.u0, yaw=-self.yaw, roll=-self.roll)
+        y_axis = mirrored.rotation()[:, 1]  # the new left camera's y_cam (left) axis in the vehicle frame
+        t = np.array([self.tx, -self.ty, self.tz]) + self.baseline * y_axis
+        return mirrored.replace(tx=float(t[0]), ty=float(t[1]), tz=float(t[2]))

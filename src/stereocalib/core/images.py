@@ -1,9 +1,16 @@
-"""Reading user images for calibration: any format Pillow reads, converted to RGB, with one-line errors."""
+"""Images in one place: decoding files and arrays to 8-bit RGB, and the resize every network input goes through.
+
+Decoding rule (the same for user images, dataset images and synthetic renders): any format Pillow reads;
+grey, palette and RGBA are converted to RGB; 16-bit images map their full range 0..65535 onto 0..255
+(p / 257, rounded). The network-input resize is bilinear with antialiasing (``F.interpolate(antialias=True,
+align_corners=False)``), so pixel centres stay at integer coordinates (docs/design.md section 1).
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -12,10 +19,20 @@ from stereocalib.errors import StereocalibError
 
 #: Smallest usable image side (px): below this a stereo pair holds too little to calibrate from.
 MIN_SIDE = 32
+#: Pillow modes of 16- and 32-bit single-channel images.
+DEEP_MODES = ("I;16", "I;16B", "I;16L", "I")
+
+
+def decode(image: Image.Image) -> np.ndarray:
+    """A loaded Pillow image -> (H, W, 3) uint8 RGB by the module's decoding rule."""
+    if image.mode in DEEP_MODES:
+        deep = np.clip(np.asarray(image, dtype=np.float64), 0, 65535)
+        image = Image.fromarray(np.round(deep / 257.0).astype(np.uint8))
+    return np.asarray(image.convert("RGB"), dtype=np.uint8)
 
 
 def read_rgb(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file as (H, W, 3) uint8 RGB; grayscale, palette, 16-bit and RGBA are converted."""
+    """Read an image file as (H, W, 3) uint8 RGB; a missing, foreign or broken file is a one-line error."""
     path = Path(path)
     if not path.exists():
         raise StereocalibError(f"{path}: no such file")
@@ -24,15 +41,36 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
     try:
         with Image.open(path) as im:
             im.load()
-            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-                arr = np.asarray(im, dtype=np.float64)
-                im = Image.fromarray(np.clip(arr / max(arr.max(), 1.0) * 255.0, 0, 255).astype(np.uint8))
-            rgb = im.convert("RGB")
+            return decode(im)
     except UnidentifiedImageError:
-        raise StereocalibError(f"{path}: not an image Pillow can read (PNG, JPEG, TIFF, BMP, ...)") from None
+        raise StereocalibError(f"{path}: cannot read: not an image Pillow knows (PNG, JPEG, TIFF, BMP, ...)") from None
     except (OSError, ValueError) as e:
         raise StereocalibError(f"{path}: cannot read image ({e})") from None
-    return np.asarray(rgb, dtype=np.uint8)
+
+
+def as_rgb(image: Any, what: str) -> np.ndarray:
+    """A path, PIL image, numpy array (H, W[, 1|3|4], uint8 or float in [0, 1]) or torch tensor (3, H, W) in
+    [0, 1] -> (H, W, 3) uint8 RGB. Floats are rounded to the nearest 8-bit level."""
+    if isinstance(image, str | os.PathLike):
+        return read_rgb(image)
+    if isinstance(image, Image.Image):
+        return decode(image)
+    if type(image).__module__.startswith("torch"):
+        image = image.detach().cpu().numpy()
+        image = image.transpose(1, 2, 0) if image.ndim == 3 and image.shape[0] in (1, 3, 4) else image
+    if not isinstance(image, np.ndarray):
+        raise StereocalibError(
+            f"{what}: expected a file path, a PIL image or a numpy array, got {type(image).__name__}"
+        )
+    a = image[..., None] if image.ndim == 2 else image
+    if a.ndim != 3 or a.shape[2] not in (1, 3, 4):
+        raise StereocalibError(f"{what}: array of shape {image.shape} is not an image (expected H x W x 3)")
+    a = np.repeat(a, 3, axis=2) if a.shape[2] == 1 else a[..., :3]
+    if a.dtype == np.uint8:
+        return np.ascontiguousarray(a)
+    if np.issubdtype(a.dtype, np.floating) and np.isfinite(a).all() and a.min() >= 0.0 and a.max() <= 1.0:
+        return np.round(a * 255.0).astype(np.uint8)
+    raise StereocalibError(f"{what}: array of {a.dtype} must be uint8 or float in [0, 1]")
 
 
 def read_pair(left: str | os.PathLike, right: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -52,3 +90,14 @@ def check_pair(left: np.ndarray, right: np.ndarray, what: str = "left and right 
     h, w = left.shape[:2]
     if min(h, w) < MIN_SIDE:
         raise StereocalibError(f"{what}: image of {w}x{h} px is too small (need at least {MIN_SIDE} px a side)")
+
+
+def resize(image, size: tuple[int, int]):
+    """A torch image (..., C, H, W) -> (..., C, size[1], size[0]) (bilinear, antialiased); uint8 stays uint8."""
+    import torch.nn.functional as F
+
+    if image.shape[-1] == size[0] and image.shape[-2] == size[1]:
+        return image
+    batch = image.reshape(-1, *image.shape[-3:])
+    out = F.interpolate(batch, size=(size[1], size[0]), mode="bilinear", antialias=True, align_corners=False)
+    return out.reshape(*image.shape[:-2], size[1], size[0])

@@ -24,6 +24,7 @@ from PIL import Image, UnidentifiedImageError
 from torch.utils.data import Dataset
 
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.images import read_rgb
 from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
 
@@ -53,20 +54,8 @@ def require_dir(path: Path, what: str) -> Path:
 
 
 def load_image(path: Path) -> torch.Tensor:
-    """An image file as float32 (3, H, W) in [0, 1]; grey is repeated to 3 channels, 16-bit divided by 65535."""
-    try:
-        with Image.open(path) as im:
-            im.load()
-            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-                arr = np.asarray(im, dtype=np.float32) / 65535.0
-                arr = np.repeat(arr[..., None], 3, axis=-1)
-            else:
-                arr = np.asarray(im.convert("RGB"), dtype=np.float32) / 255.0
-    except FileNotFoundError:
-        raise StereocalibError(f"{path}: image not found; restore it or remove the pair") from None
-    except (UnidentifiedImageError, OSError, ValueError) as e:
-        raise StereocalibError(f"{path}: cannot read the image ({e}); re-extract the file") from None
-    return torch.from_numpy(np.ascontiguousarray(arr.transpose(2, 0, 1)))
+    """An image file as float32 (3, H, W) in [0, 1], decoded by :func:`stereocalib.core.images.read_rgb`."""
+    return torch.from_numpy(read_rgb(path)).permute(2, 0, 1).float().div(255.0).contiguous()
 
 
 def read_disparity_png(path: Path, offset: float) -> np.ndarray:

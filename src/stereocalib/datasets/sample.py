@@ -74,6 +74,16 @@ def make_sample(
     }
 
 
+def truth(sample: dict[str, Any]) -> dict[str, float]:
+    """A sample's true values by output name (real units; NaN where unknown), from its ``target``."""
+    return {name: float(v) for name, v in zip(OUTPUTS, sample["target"])}
+
+
+def as_uint8(image: torch.Tensor) -> np.ndarray:
+    """A sample's float (3, H, W) image in [0, 1] -> (H, W, 3) uint8, the 8-bit image it was decoded from."""
+    return image.mul(255.0).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
+
+
 def collate(batch: list[dict[str, Any]]) -> dict[str, Any]:
     """Stack tensors; keep ``rig`` and ``meta`` as lists; ``disparity`` stacked, or None if any is None."""
     out: dict[str, Any] = {}

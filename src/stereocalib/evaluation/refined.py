@@ -31,30 +31,26 @@ and the ground-truth disparity (the paper's real-data protocol), for the network
 
 from __future__ import annotations
 
-import argparse
-import contextlib
-import json
 import math
 import os
 import time
 from collections import Counter
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from stereocalib.atomic import atomic_write_text
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import OUTPUTS, POINT, RIG_FIELDS
+from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.errors import StereocalibError
 from stereocalib.evaluation.metrics import evaluate_predictions
 from stereocalib.refine import RefineResult, refine
 from stereocalib.refine.stereo import as_uint8
 from stereocalib.synth.warp import synthesize_right
-from stereocalib.synth.writer import SyntheticDataset, read_labels
+from stereocalib.synth.writer import read_labels
 
 METHODS: tuple[str, ...] = ("geometric", "hybrid")
 #: Per method: the outputs whose truth it is given as input, and those it does not estimate.
@@ -119,9 +115,8 @@ def network_prior(calibrator) -> PriorFn:
     disparity (``predict`` gets uint8 (H, W, 3) arrays; the prediction is at the images' own resolution)."""
 
     def prior_of(sample: dict[str, Any], left, right) -> tuple[StereoRig, dict[str, float], float | None]:
-        rig = calibrator.predict(as_uint8(left), as_uint8(right))
-        sigma = {k: float(s) for k, s in rig.extra.get("uncertainty", {}).items()}
-        return rig, sigma, float(rig.extra.get("disparity", math.nan))
+        estimate = calibrator.predict(as_uint8(left), as_uint8(right))
+        return estimate.rig, dict(estimate.sigma), estimate.disparity
 
     return prior_of
 
@@ -276,13 +271,14 @@ def evaluate_geometric(
 
 def evaluate_hybrid(
     data_root: str | os.PathLike,
-    checkpoint: str | os.PathLike,
+    checkpoint: str | os.PathLike | None,
     split: str | None = "test",
     synth_right: bool = False,
     limit: int | None = None,
     progress: bool = True,
 ) -> tuple[dict[str, Any], pd.DataFrame]:
-    """The ``hybrid`` row: the checkpoint's network prior, refined and fused with the pair's geometry."""
+    """The ``hybrid`` row: the network prior (a checkpoint or shipped folder; None: the shipped model), refined
+    and fused with the pair's geometry."""
     from stereocalib.inference.calibrator import Calibrator
 
     calibrator = Calibrator.load(checkpoint)
@@ -290,109 +286,6 @@ def evaluate_hybrid(
         data_root, "hybrid", network_prior(calibrator), split, synth_right, limit, progress
     )
     metrics.update(
-        checkpoint=str(checkpoint), backbone=calibrator.config.backbone, uncertainty_source=calibrator.stats.source
+        checkpoint=calibrator.source, backbone=calibrator.config.backbone, uncertainty_source=calibrator.stats.source
     )
     return metrics, predictions
-
-
-def metrics_markdown(metrics: dict[str, Any]) -> str:
-    """One method's metrics as Markdown: NMAE, MAE and median error per parameter, HFoV accuracy and AUC."""
-    from stereocalib.evaluation.metrics import metrics_table_markdown
-
-    name = metrics.get("method", "method")
-    row = {name: metrics}
-    parts = [f"# {name} on {metrics.get('dataset')} ({metrics.get('split')}, n = {metrics.get('n')})\n"]
-    for key, title in (
-        ("nmae", "NMAE"),
-        ("mae", "MAE (px, m; angles in degrees)"),
-        ("median_ae", "Median error"),
-        ("hfov_acc", "HFoV accuracy (fraction within t degrees)"),
-        ("auc", "HFoV AUC"),
-    ):
-        parts += [f"\n## {title}\n\n", metrics_table_markdown(row, None, key)]
-    return "".join(parts)
-
-
-def write_results(out_dir: str | os.PathLike, metrics: dict[str, Any], predictions: pd.DataFrame) -> Path:
-    """Write ``predictions.csv``, the figures, ``metrics.md`` (a Markdown table) and last ``metrics.json`` (each
-    atomically; metrics.json last marks the cell done)."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise StereocalibError(f"{out}: exists and is not a folder; choose another --out")
-    from stereocalib.evaluation.plots import evaluation_figures
-
-    atomic_write_text(out / "predictions.csv", predictions.to_csv(index=False))
-    evaluation_figures(predictions, out, metrics.get("method", ""), given=metrics.get("given", ()))
-    atomic_write_text(out / "metrics.md", metrics_markdown(metrics))
-    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    return out / "metrics.json"
-
-
-# --- `stereocalib evaluate --method geometric|hybrid` ---------------------------------------------------------
-def register_evaluate_options(parser: argparse.ArgumentParser) -> None:
-    """Add ``--method``, ``--synth-right`` and ``--limit`` to ``evaluate``, each unless the parser has it already
-    (its own ``--method`` then selects these methods by the names geometric and hybrid)."""
-    options = (
-        (
-            ("--method",),
-            {
-                "default": None,
-                "help": "geometric (true intrinsics and baseline given, pose from the "
-                "ground plane) or hybrid (the checkpoint's prediction refined "
-                "by the pair's geometry)",
-            },
-        ),
-        (
-            ("--synth-right",),
-            {
-                "action": "store_true",
-                "help": "replace each right view by one synthesised from the left image and its ground-truth disparity",
-            },
-        ),
-        (("--limit",), {"type": int, "default": None, "help": "evaluate only the first N pairs of the split"}),
-    )
-    for flags, kwargs in options:
-        with contextlib.suppress(argparse.ArgumentError):  # the evaluate command already has it
-            parser.add_argument(*flags, **kwargs)
-
-
-def run_refined(args: argparse.Namespace) -> int | None:
-    """Run ``stereocalib evaluate --method geometric|hybrid``; None (nothing done) for any other method.
-
-    Uses ``args.data``, ``args.out``, ``args.split`` ("all": every pair; default test), ``args.checkpoint``
-    (hybrid), ``args.synth_right``, ``args.limit`` and ``args.quiet`` where present.
-    """
-    method = getattr(args, "method", None)
-    if method not in METHODS:
-        return None
-    split = getattr(args, "split", None) or "test"
-    options = {
-        "split": None if split == "all" else split,
-        "synth_right": bool(getattr(args, "synth_right", False)),
-        "limit": getattr(args, "limit", None),
-        "progress": not getattr(args, "quiet", False),
-    }
-    if method == "hybrid":
-        checkpoint = getattr(args, "checkpoint", None)
-        if not checkpoint:
-            raise StereocalibError("--method hybrid needs --checkpoint (the network that gives the prior)")
-        metrics, predictions = evaluate_hybrid(args.data, checkpoint, **options)
-    else:
-        metrics, predictions = evaluate_geometric(args.data, **options)
-    path = write_results(args.out, metrics, predictions)
-    print(summary_line(metrics) + f" -> {path}")
-    return 0
-
-
-def summary_line(metrics: dict[str, Any]) -> str:
-    """One line: method, split, pairs, median and mean pitch (deg) and height (cm) errors, fallbacks."""
-    med, mean = metrics["median_ae"], metrics["mae"]
-
-    def fmt(x: float | None, scale: float = 1.0) -> str:
-        return "-" if x is None else f"{x * scale:.2f}"
-
-    return (
-        f"{metrics['method']} on {metrics['dataset']} [{metrics['split']}], {metrics['n']} pairs: pitch median "
-        f"{fmt(med['pitch'])} / mean {fmt(mean['pitch'])} deg, height median {fmt(med['tz'], 100)} / mean "
-        f"{fmt(mean['tz'], 100)} cm; {metrics['refine']['n_fallback']} fell back to the prior"
-    )

@@ -147,7 +147,7 @@ def fuse_frames(
         x_i, s_i, v_i = (np.array(c) for c in zip(*rows))
         w = 1.0 / s_i**2
         w /= w.sum()
-        birge = max(1.0, math.sqrt(float(np.sum(((x_i - x) / s_i) ** 2)) / (len(rows) - 1)))
+        birge = max(1.0, math.sqrt(float(np.sum(((x_i - x) / s_i) ** 2) / (len(rows) - 1))))
         rho = float(correlation.get(name, 1.0))
         independent = np.sum(w**2 * (s_i**2 - rho * v_i**2))  # m_i^2 + (1 - rho) v_i^2, as s_i^2 = m_i^2 + v_i^2
         out_sigma[name] = math.sqrt(birge**2 * float(independent) + rho * float(np.sum(w * v_i)) ** 2)

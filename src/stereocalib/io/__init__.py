@@ -14,9 +14,12 @@ import os
 import re
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING
 
-from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
+
+if TYPE_CHECKING:  # the CLI reads FORMATS without loading numpy
+    from stereocalib.core.camera import StereoRig
 
 FORMATS: tuple[str, ...] = ("cityscapes", "kitti", "opencv", "colmap")
 

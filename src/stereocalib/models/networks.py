@@ -6,7 +6,8 @@
 - average: no image input; always predicts the training-set mean of every output (the Average-FoV comparison).
 Hard parameter sharing: the backbone features feed one small regressor head per output. The network outputs
 standardised targets (:mod:`stereocalib.models.targets`); :meth:`CalibrationNet.predict` decodes them to real
-units at any image size, and :meth:`CalibrationNet.loss` applies the model's own loss (:mod:`stereocalib.models.losses`).
+units at any image size, and :meth:`CalibrationNet.loss` applies the model's own loss
+(:mod:`stereocalib.models.losses`).
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ uncertainties; the plane fixes the ratio of height to baseline, so an uncertain 
 re-estimated jointly (:func:`fuse_scale`). Intrinsics, tx, ty and yaw are unobservable from the plane and
 kept. Unrectified
 pair: essential matrix -> the right camera's rotation and translation direction in the left camera's frame,
-reported in ``rig.extra["right_camera"]`` (pitch, yaw, roll in rad; tx, ty, tz in m, scaled by the prior
+reported in ``diagnostics["right_camera"]``, to be trusted when ``diagnostics["essential"]["reliable"]``
+(pitch, yaw, roll in rad; tx, ty, tz in m, scaled by the prior
 baseline). Whenever the evidence is weak the prior is kept and a warning says why.
 """
 
@@ -199,7 +200,6 @@ def refine(
     disparity = None
     changes: dict[str, float] = {}
     sigma = {k: float(prior_sigma.get(k, math.nan)) for k in RIG_FIELDS}
-    extra = dict(prior.extra)
     if rectified:
         values, fused_sigma, disparity, diag, warns = _refine_ground(
             left, right, prior, prior_sigma, ref, min_depth, upsample, ground_options
@@ -228,11 +228,9 @@ def refine(
                 "sigma_angle": pose.sigma_angle,
             },
         )
-        if pose.reliable:
-            extra["right_camera"] = right_camera
-        else:
+        if not pose.reliable:
             warnings.append(f"essential-matrix pose not used ({pose.reason}); the right camera is taken as rectified")
         warnings.append("pitch, roll and tz kept from the prior: the ground-plane fit needs a rectified pair")
     sigma = {k: (s if math.isfinite(s) else math.nan) for k, s in sigma.items()}
-    rig = StereoRig(**{**prior.to_dict(), **changes}, extra=extra)
+    rig = StereoRig(**{**prior.to_dict(), **changes})
     return RefineResult(rig=rig, sigma=sigma, diagnostics=diagnostics, warnings=warnings, disparity=disparity)

@@ -30,7 +30,7 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,14 +40,12 @@ import numpy as np
 import pandas as pd
 import torch
 from PIL import Image
-from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from stereocalib import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import RIG_FIELDS
-from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
 from stereocalib.io import cityscapes
 from stereocalib.synth.presets import get_preset
@@ -533,97 +531,9 @@ def read_labels(root: str | os.PathLike) -> pd.DataFrame:
     return labels
 
 
-class SyntheticDataset(Dataset):
-    """A synthetic dataset folder as a torch Dataset of :func:`stereocalib.datasets.sample.make_sample` dicts.
-
-    ``split``: "train", "val", "test" or None (all pairs). Labels come from labels.csv (the rig at the stored
-    image size), images and the disparity map from the PNGs (invalid disparity -> NaN). ``meta`` of a sample: id,
-    index, episode, frame, town, split, preset and the four file paths. ``cache=True`` keeps decoded samples in
-    memory (per process, so per DataLoader worker); ``transform`` is applied to a shallow copy of the cached dict
-    on every access, so it must not modify the tensors in place. ``towns``: keep only pairs of these town
-    styles (the cross-town protocol). ``synth_right``: replace each right view by one synthesised from the left
-    image and its exact disparity (:func:`stereocalib.synth.warp.synthesize_right`, the paper's real-data
-    protocol).
-    """
-
-    def __init__(
-        self,
-        root: str | os.PathLike,
-        split: str | None = None,
-        cache: bool = False,
-        transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
-        towns: Sequence[int] | None = None,
-        synth_right: bool = False,
-    ) -> None:
-        self.root = Path(root)
-        self.meta = read_meta(self.root)
-        labels = read_labels(self.root)
-        if split is not None:
-            if split not in SPLITS:
-                raise StereocalibError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)} or None")
-            labels = labels[labels["split"] == split]
-        if towns:
-            labels = labels[labels["town"].isin([int(t) for t in towns])]
-        self.split = split
-        self.synth_right = synth_right
-        self.labels = labels.reset_index(drop=True)
-        self._rows = self.labels.to_dict("records")
-        self._cache: dict[int, dict[str, Any]] | None = {} if cache else None
-        self.transform = transform
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    def load(self, i: int) -> dict[str, Any]:
-        """Decode sample ``i`` from disk (no cache, no transform)."""
-        row = self._rows[i]
-        paths = pair_paths(self.root, row["id"])
-        rig = StereoRig(**{k: row[k] for k in RIG_FIELDS})
-        meta = {
-            "id": row["id"],
-            "index": int(row["id"]),
-            "episode": int(row["episode"]),
-            "frame": int(row["frame"]),
-            "town": int(row["town"]),
-            "split": row["split"],
-            "preset": self.meta["preset"],
-            **{k: str(p) for k, p in paths.items()},
-        }
-        left, disparity = read_png(paths["left"]), decode_disparity(read_png(paths["disparity"]))
-        if self.synth_right:
-            from stereocalib.synth.warp import synthesize_right
-
-            right, meta["synth_right"] = synthesize_right(left, disparity)[0], True
-        else:
-            right = read_png(paths["right"])
-        return make_sample(
-            left,
-            right,
-            rig,
-            disparity=disparity,
-            u_ref=float(row["u_ref"]),
-            v_ref=float(row["v_ref"]),
-            d_ref=float(row["disparity"]),
-            meta=meta,
-        )
-
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"sample {i} out of range for {len(self)} samples")
-        i %= len(self)
-        if self._cache is None:
-            sample = self.load(i)
-        else:
-            if i not in self._cache:
-                self._cache[i] = self.load(i)
-            sample = dict(self._cache[i])
-        return self.transform(sample) if self.transform is not None else sample
-
-
 __all__ = [
     "FORMAT_VERSION",
     "LABEL_COLUMNS",
-    "SyntheticDataset",
     "WriteSummary",
     "decode_disparity",
     "encode_disparity",

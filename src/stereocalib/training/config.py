@@ -16,14 +16,9 @@ from typing import Any
 import yaml
 
 from stereocalib.atomic import atomic_write_text
-from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT
 from stereocalib.errors import StereocalibError
-from stereocalib.models.backbones import BACKBONES
-from stereocalib.models.losses import LOSSES
-from stereocalib.models.networks import ARCHS, HEADS
+from stereocalib.models.config import OUTPUT_SETS, ModelConfig
 
-#: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13.
-OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT}
 LR_SCHEDULES = ("constant", "onecycle", "cosine")
 
 
@@ -96,28 +91,23 @@ class TrainConfig:
         self.validate()
 
     def validate(self) -> None:
-        choices = {
-            "arch": ARCHS,
-            "head": HEADS,
-            "backbone": tuple(BACKBONES),
-            "loss": LOSSES,
-            "outputs": tuple(OUTPUT_SETS),
-            "lr_schedule": LR_SCHEDULES,
-        }
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        _ = self.model  # ModelConfig checks the model keys (arch, backbone, loss, outputs, input size, ...)
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise StereocalibError(f"config lr_schedule: {self.lr_schedule!r} is not one of {', '.join(LR_SCHEDULES)}")
         for name in ("points", "batch_size", "max_epochs", "bn_batches"):
             if int(getattr(self, name)) < 1:
                 raise StereocalibError(f"config {name}: must be a positive integer, got {getattr(self, name)}")
-        if len(self.input_size) != 2 or min(self.input_size) < 16:
-            raise StereocalibError(f"config input_size: expected [W, H] >= 16 px, got {self.input_size}")
-        if not self.lr > 0 or not self.min_disparity > 0:
-            raise StereocalibError("config lr and min_disparity must be > 0")
+        if not self.lr > 0:
+            raise StereocalibError("config lr must be > 0")
 
     @property
     def output_names(self) -> tuple[str, ...]:
         return OUTPUT_SETS[self.outputs]
+
+    @property
+    def model(self) -> ModelConfig:
+        """The network this run trains (what a shipped model stores; inference needs nothing else)."""
+        return ModelConfig.from_dict(self.to_dict())
 
     def replace(self, **changes: Any) -> TrainConfig:
         """A copy with the non-None ``changes`` applied (command-line overrides)."""

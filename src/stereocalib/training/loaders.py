@@ -31,7 +31,7 @@ def open_dataset(
 ):
     """A dataset folder (the synthetic format of :mod:`stereocalib.synth.writer`) as a Dataset; ``towns`` keeps
     only those town styles, ``synth_right`` synthesises the right views from the left ones."""
-    from stereocalib.synth.writer import SyntheticDataset
+    from stereocalib.datasets.synthetic import SyntheticDataset
 
     return SyntheticDataset(root, split=split, cache=cache, transform=transform, towns=towns, synth_right=synth_right)
 

@@ -19,21 +19,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 import torch
-import torch.nn.functional as F
 
-from stereocalib.core.camera import StereoRig
+from stereocalib.core.images import resize
 from stereocalib.core.params import OUTPUTS
 from stereocalib.datasets.sample import target_vector
-
-
-def mirror_rig(rig: StereoRig, width: int) -> StereoRig:
-    """The rig of the mirrored-and-swapped pair of images of ``width`` px (see the module docstring)."""
-    mirrored = rig.replace(u0=width - 1 - rig.u0, yaw=-rig.yaw, roll=-rig.roll)
-    y_axis = mirrored.rotation()[:, 1]  # the new left camera's y_cam (left) axis in the vehicle frame
-    t = np.array([rig.tx, -rig.ty, rig.tz]) + rig.baseline * y_axis
-    return mirrored.replace(tx=float(t[0]), ty=float(t[1]), tz=float(t[2]))
 
 
 def mirror_pixels(u: torch.Tensor, d: torch.Tensor, width: int) -> torch.Tensor:
@@ -52,13 +42,6 @@ def sample_points(disparity: torch.Tensor | None, count: int) -> torch.Tensor:
     pick = valid[torch.randint(len(valid), (count,))]
     v, u = pick[:, 0], pick[:, 1]
     return torch.stack([u.float(), v.float(), disparity[v, u]], -1)
-
-
-def resize(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """(3, H, W) image -> (3, size[1], size[0]) (bilinear, antialiased)."""
-    if image.shape[-1] == size[0] and image.shape[-2] == size[1]:
-        return image
-    return F.interpolate(image[None], size=(size[1], size[0]), mode="bilinear", antialias=True, align_corners=False)[0]
 
 
 class PrepareSample:
@@ -84,7 +67,7 @@ class PrepareSample:
             left, right = right.flip(-1), left.flip(-1)
             d_ref = float(target[OUTPUTS.index("disparity")])
             u_ref = float(mirror_pixels(ref[0], torch.tensor(d_ref), W))
-            rig = mirror_rig(rig, W)
+            rig = rig.mirrored(W)
             ref = torch.tensor([u_ref, float(ref[1])])
             target = target_vector(rig, u_ref, float(ref[1]), d_ref)
             extra = torch.stack([mirror_pixels(extra[:, 0], extra[:, 2], W), extra[:, 1], extra[:, 2]], -1)

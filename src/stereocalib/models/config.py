@@ -1,0 +1,130 @@
+"""`ModelConfig`: what a trained network is (architecture, backbone, outputs, input size), without how it was trained.
+
+Inference needs only this: a shipped model's ``model.json`` stores it under ``model``, a training checkpoint's
+config holds it among the training keys (:meth:`ModelConfig.from_dict` takes those and ignores the rest).
+:func:`build` makes the network it describes (docs/design.md section 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT
+from stereocalib.errors import StereocalibError
+
+#: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13.
+OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT}
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """A calibration network: arch ``mn`` | ``sn`` | ``single`` | ``average``; backbone (a name of
+    :data:`stereocalib.models.backbones.BACKBONES`); shared (MN with one backbone for both images); head ``mlp`` |
+    ``linear``; loss ``baseline`` | ``cpl-u`` | ``cpl-a`` (CPL-A holds learned weights); outputs ``all`` |
+    ``paper``; min_disparity (px guard of the CPL layers); input_size (W, H) px the images are resized to;
+    pretrained: start from ImageNet weights when built for training."""
+
+    arch: str = "mn"
+    backbone: str = "small"
+    shared: bool = False
+    head: str = "mlp"
+    loss: str = "cpl-a"
+    outputs: str = "all"
+    min_disparity: float = 0.01
+    input_size: tuple[int, int] = (224, 112)
+    pretrained: bool = False
+
+    def __post_init__(self) -> None:
+        from stereocalib.models.backbones import BACKBONES
+        from stereocalib.models.losses import LOSSES
+        from stereocalib.models.networks import ARCHS, HEADS
+
+        object.__setattr__(self, "input_size", tuple(int(v) for v in self.input_size))
+        choices = {"arch": ARCHS, "head": HEADS, "backbone": tuple(BACKBONES), "loss": LOSSES,
+                   "outputs": tuple(OUTPUT_SETS)}  # fmt: skip
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        if len(self.input_size) != 2 or min(self.input_size) < 16:
+            raise StereocalibError(f"config input_size: expected [W, H] >= 16 px, got {list(self.input_size)}")
+        if not self.min_disparity > 0:
+            raise StereocalibError("config min_disparity must be > 0")
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return OUTPUT_SETS[self.outputs]
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["input_size"] = list(self.input_size)
+        return out
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], source: str = "config") -> ModelConfig:
+        """The model keys of ``values`` (a model config, or a whole training config); other keys are ignored."""
+        if not isinstance(values, dict):
+            raise StereocalibError(f"{source}: expected a mapping of model config keys")
+        try:
+            return cls(**{f.name: values[f.name] for f in fields(cls) if f.name in values})
+        except (TypeError, ValueError) as e:
+            raise StereocalibError(f"{source}: {e}") from None
+
+
+def build(config: ModelConfig, pretrained: bool | None = None):
+    """The network ``config`` describes (``pretrained`` overrides the config's, e.g. False when weights follow)."""
+    from stereocalib.models.networks import CalibrationNet
+
+    return CalibrationNet(
+        config.arch,
+        config.backbone,
+        pretrained=config.pretrained if pretrained is None else pretrained,
+        shared=config.shared,
+        outputs=config.output_names,
+        loss=config.loss,
+        min_disparity=config.min_disparity,
+        head=config.head,
+    )
+
+
+#: Prefix of the network's keys in a training checkpoint's state_dict (the Lightning module holds it as ``model``).
+CHECKPOINT_PREFIX = "model."
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """The raw dict of a training checkpoint (``RUN/best.ckpt``); a missing or foreign file is a one-line error."""
+    import torch
+
+    path = Path(path)
+    if path.is_dir():
+        raise StereocalibError(
+            f"{path}: is a folder but not a shipped model (no model.json); pass RUN/best.ckpt or a folder written "
+            "by `stereocalib export --ship`"
+        )
+    if not path.is_file():
+        raise StereocalibError(f"{path}: checkpoint not found (train one with `stereocalib train`)")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # any unpickling or zip error means "not a checkpoint"
+        raise StereocalibError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ckpt, dict) or "config" not in ckpt.get("hyper_parameters", {}) or "state_dict" not in ckpt:
+        raise StereocalibError(f"{path}: not a stereocalib training checkpoint (no config or state_dict)")
+    return ckpt
+
+
+def load_network(path: str | os.PathLike):
+    """(network in eval mode, its ModelConfig, info {epoch, global_step, stereocalib, method}) of a checkpoint."""
+    ckpt = read_checkpoint(path)
+    config = ModelConfig.from_dict(dict(ckpt["hyper_parameters"]["config"]), f"{path}: config")
+    model = build(config, pretrained=False)
+    state = {k[len(CHECKPOINT_PREFIX) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(CHECKPOINT_PREFIX)}
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as e:
+        raise StereocalibError(f"{path}: weights do not fit the config's network ({e})") from None
+    info = {k: ckpt.get(k) for k in ("epoch", "global_step", "stereocalib") if k in ckpt}
+    info["method"] = dict(ckpt["hyper_parameters"]["config"]).get("method")
+    return model.eval(), config, info
