@@ -12,14 +12,14 @@ from PIL import Image
 
 import stereocalib.inference.calibrator as calibrator_module
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.images import as_rgb, resize
 from stereocalib.core.params import RIG_FIELDS
 from stereocalib.datasets.sample import target_vector
 from stereocalib.errors import StereocalibError
-from stereocalib.inference.calibrator import NO_SHIPPED_MODEL, Calibrator, as_rgb
+from stereocalib.inference.calibrator import NO_SHIPPED_MODEL, Calibrator
 from stereocalib.inference.uncertainty import GAUSSIAN_SIGMA_PER_MAE, fuse_frames, measure, real_sigma
 from stereocalib.training.config import TrainConfig
 from stereocalib.training.module import CalibrationModule
-from stereocalib.training.transforms import mirror_rig, resize
 
 INPUT_SIZE = (64, 32)
 
@@ -99,21 +99,21 @@ def test_paths_arrays_and_pil_images_give_the_same_rig(cal, tmp_path):
     c = cal.predict(Image.fromarray(left), Image.fromarray(right))
     d = cal.predict(left.astype(np.float32) / 255.0, right.astype(np.float64) / 255.0)
     for other in (b, c, d):
-        assert other.to_dict() == pytest.approx(a.to_dict(), rel=1e-6)
-        assert other.extra["uncertainty"] == pytest.approx(a.extra["uncertainty"], rel=1e-6)
+        assert other.rig.to_dict() == pytest.approx(a.rig.to_dict(), rel=1e-6)
+        assert other.sigma == pytest.approx(a.sigma, rel=1e-6)
 
 
 def test_grayscale_and_rgba_are_converted(cal):
     left, right = street_pair(80, 48)
     grey_l, grey_r = left[..., 0], right[..., 0]
     as_rgb_rig = cal.predict(np.repeat(grey_l[..., None], 3, 2), np.repeat(grey_r[..., None], 3, 2))
-    assert cal.predict(grey_l, grey_r).to_dict() == pytest.approx(as_rgb_rig.to_dict(), rel=1e-9)
-    assert cal.predict(Image.fromarray(grey_l), Image.fromarray(grey_r)).to_dict() == pytest.approx(
-        as_rgb_rig.to_dict(), rel=1e-9
+    assert cal.predict(grey_l, grey_r).rig.to_dict() == pytest.approx(as_rgb_rig.rig.to_dict(), rel=1e-9)
+    assert cal.predict(Image.fromarray(grey_l), Image.fromarray(grey_r)).rig.to_dict() == pytest.approx(
+        as_rgb_rig.rig.to_dict(), rel=1e-9
     )
     alpha = np.full(left.shape[:2] + (1,), 7, np.uint8)
     rgba = cal.predict(np.concatenate([left, alpha], 2), np.concatenate([right, alpha], 2))
-    assert rgba.to_dict() == pytest.approx(cal.predict(left, right).to_dict(), rel=1e-9)
+    assert rgba.rig.to_dict() == pytest.approx(cal.predict(left, right).rig.to_dict(), rel=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -144,7 +144,8 @@ def test_outputs_are_in_the_callers_pixels(tiny_checkpoint):
     left, right = street_pair(150, 100)  # not the network's 2:1 aspect ratio: cropped to 150x75, not squashed
     x0, y0, w, h = plain.crop_box((150, 100))
     assert (x0, y0, w, h) == (0, 12, 150, 75)
-    rig = plain.predict(left, right)
+    result = plain.predict(left, right)
+    rig = result.rig
     net = [
         resize(torch.tensor(x[y0 : y0 + h]).permute(2, 0, 1).float() / 255.0, INPUT_SIZE)[None] for x in (left, right)
     ]
@@ -156,11 +157,11 @@ def test_outputs_are_in_the_callers_pixels(tiny_checkpoint):
     assert rig.fy == pytest.approx(math.exp(q["fy"]) * h, rel=1e-5)
     assert rig.u0 == pytest.approx(q["u0"] * w - 0.5 + x0, rel=1e-5)
     assert rig.v0 == pytest.approx(q["v0"] * h - 0.5 + y0, rel=1e-5)
-    assert rig.extra["disparity"] == pytest.approx(math.exp(q["disparity"]) * w, rel=1e-5)
+    assert result.disparity == pytest.approx(math.exp(q["disparity"]) * w, rel=1e-5)
     assert rig.baseline == pytest.approx(q["baseline"], rel=1e-5)
-    assert rig.extra["image_size"] == [150, 100]
-    assert rig.extra["hfov_deg"] == pytest.approx(math.degrees(2 * math.atan(150 / (2 * rig.fx))))
-    assert all(v == 0.0 for v in rig.extra["uncertainty_parts"]["mirror"].values())
+    assert result.image_size == (150, 100)
+    assert result.hfov_deg == pytest.approx(math.degrees(2 * math.atan(150 / (2 * rig.fx))))
+    assert all(v == 0.0 for v in result.diagnostics["uncertainty_parts"]["mirror"].values())
     assert plain.crop_box((1241, 376)) == (244, 0, 752, 376)  # KITTI: a centred 2:1 window
 
 
@@ -169,25 +170,25 @@ def test_mirror_averaging_is_mirror_equivariant(cal):
     left, right = street_pair(96, 64, seed=3)
     rig = cal.predict(left, right)
     mirrored = cal.predict(right[:, ::-1].copy(), left[:, ::-1].copy())
-    back = mirror_rig(mirrored, 96)
-    assert back.to_dict() == pytest.approx(rig.to_dict(), rel=1e-5, abs=1e-6)
-    assert mirrored.extra["uncertainty_parts"]["mirror"]["fx"] == pytest.approx(
-        rig.extra["uncertainty_parts"]["mirror"]["fx"], rel=1e-4, abs=1e-6
+    back = mirrored.rig.mirrored(96)
+    assert back.to_dict() == pytest.approx(rig.rig.to_dict(), rel=1e-5, abs=1e-6)
+    assert mirrored.diagnostics["uncertainty_parts"]["mirror"]["fx"] == pytest.approx(
+        rig.diagnostics["uncertainty_parts"]["mirror"]["fx"], rel=1e-4, abs=1e-6
     )
-    assert rig.extra["uncertainty_parts"]["mirror"]["u0"] > 0  # a random network is not mirror-symmetric
+    assert rig.diagnostics["uncertainty_parts"]["mirror"]["u0"] > 0  # a random network is not mirror-symmetric
 
 
 def test_uncertainty_combines_validation_scale_and_mirror_disagreement(cal):
     rig = cal.predict(*street_pair(120, 60, seed=5))
-    parts, sigma = rig.extra["uncertainty_parts"], rig.extra["uncertainty"]
+    parts, sigma = rig.diagnostics["uncertainty_parts"], rig.sigma
     codec = cal.model.codec
     # Without validation statistics the scale is the training labels' spread (scale-free std).
-    assert parts["validation"]["fx"] == pytest.approx(rig.fx * math.sinh(float(codec.std[codec.index("fx")])))
+    assert parts["validation"]["fx"] == pytest.approx(rig.rig.fx * math.sinh(float(codec.std[codec.index("fx")])))
     assert parts["validation"]["u0"] == pytest.approx(float(codec.std[codec.index("u0")]) * 120, rel=1e-6)
     assert parts["validation"]["pitch"] == pytest.approx(float(codec.std[codec.index("pitch")]))
     for name in RIG_FIELDS:
         assert sigma[name] == pytest.approx(math.hypot(parts["validation"][name], parts["mirror"][name]))
-    assert "training-label spread" in rig.extra["uncertainty_source"]
+    assert "training-label spread" in rig.diagnostics["uncertainty_source"]
 
 
 def test_real_sigma_conversions():
@@ -235,16 +236,16 @@ def test_predict_sequence_fuses_and_skips_bad_frames(cal, tmp_path):
     pairs = [("a", left, right), ("b", broken, broken), ("c", left, right), ("d", other_l, other_r), ("e", left, right)]
     fused, frames = cal.predict_sequence(pairs, progress=False, on_error=lambda n, m: errors.append(n))
     assert [f.name for f in frames] == ["a", "b", "c", "d", "e"]
-    assert errors == ["b", "d"] and frames[1].rig is None and "broken.png" in frames[1].error
+    assert errors == ["b", "d"] and frames[1].calibration is None and "broken.png" in frames[1].error
     assert "first usable frame is 100x50" in frames[3].error
-    single = frames[0].rig
-    assert fused.extra["frames"] == 3 and fused.extra["image_size"] == [100, 50]
-    assert fused.to_dict() == pytest.approx(single.to_dict(), rel=1e-9)
+    single = frames[0].calibration
+    assert fused.diagnostics["frames"] == 3 and fused.image_size == (100, 50)
+    assert fused.rig.to_dict() == pytest.approx(single.rig.to_dict(), rel=1e-9)
     # No measured correlation -> the validation part does not shrink; the mirror part does (by sqrt(3)).
-    parts = single.extra["uncertainty_parts"]
+    parts = single.diagnostics["uncertainty_parts"]
     expected = math.hypot(parts["validation"]["u0"], parts["mirror"]["u0"] / math.sqrt(3))
-    assert fused.extra["uncertainty"]["u0"] == pytest.approx(expected, rel=1e-6)
-    assert fused.extra["uncertainty"]["u0"] < single.extra["uncertainty"]["u0"]
+    assert fused.sigma["u0"] == pytest.approx(expected, rel=1e-6)
+    assert fused.sigma["u0"] < single.sigma["u0"]
 
 
 def test_predict_sequence_with_no_usable_frame_is_an_error(cal, tmp_path):

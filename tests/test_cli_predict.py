@@ -175,13 +175,18 @@ def test_format_without_out_prints_that_format(files, capsys):
                 str(files["ckpt"]),
                 "--format",
                 "kitti",
-                "--json",
             ]
         )
         == 0
     )
-    out = capsys.readouterr().out
-    assert out.startswith("P0:") or "P2:" in out
+    captured = capsys.readouterr()
+    assert captured.out.startswith("P0:") or "P2:" in captured.out
+    assert "fx" in captured.err  # the readable summary goes to stderr
+    # --json: the JSON calibration on stdout whatever --format says, and nothing on stderr.
+    assert main(["predict", str(files["left"]), str(files["right"]), "--model", str(files["ckpt"]),
+                 "--format", "kitti", "--json"]) == 0  # fmt: skip
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["intrinsic"]["fx"] > 0 and captured.err == ""
 
 
 def test_sequence_skips_a_bad_frame_and_writes_per_frame_csv(files):
@@ -191,7 +196,7 @@ def test_sequence_skips_a_bad_frame_and_writes_per_frame_csv(files):
     assert r.returncode == 0, r.stderr
     assert "skipped frame 000003" in r.stderr and "Traceback" not in r.stderr
     out = json.loads(r.stdout)
-    assert out["frames"] == 3
+    assert out["diagnostics"]["frames"] == 3
     rows = list(csv.DictReader(csv_path.open()))
     assert [row["frame"] for row in rows] == ["000000", "000001", "000002", "000003"]
     assert [row["status"] for row in rows] == ["ok", "ok", "ok", "skipped"]
@@ -253,5 +258,5 @@ def test_refine_on_a_textureless_pair_falls_back_with_a_warning(tmp_path, files)
     r = run_cli(left, right, "--model", files["ckpt"], "--refine")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["refine"]["used"] is False and out["refine"]["warnings"]
+    assert out["diagnostics"]["refine"]["used"] is False and out["warnings"]
     assert "warning: ground-plane fit not used" in r.stderr

@@ -7,7 +7,6 @@ view; so the geometric method's fallback pose (the train mean, pitch 6.1 deg) is
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import shutil
@@ -18,6 +17,7 @@ import pytest
 from PIL import Image
 
 from stereocalib import StereoRig
+from stereocalib.cli import main
 from stereocalib.core.params import OUTPUTS
 from stereocalib.errors import StereocalibError
 from stereocalib.evaluation.refined import (
@@ -28,10 +28,9 @@ from stereocalib.evaluation.refined import (
     ground_disparity,
     network_prior,
     pose_fallback,
-    register_evaluate_options,
-    run_refined,
-    write_results,
 )
+from stereocalib.evaluation.report import write_results
+from stereocalib.inference.calibration import Calibration
 from stereocalib.refine.stereo import as_uint8
 from stereocalib.synth.writer import pair_paths, read_labels, write_dataset
 
@@ -155,12 +154,13 @@ class _ShiftedCalibrator:
         self.truth = truth
         self.calls = []
 
-    def predict(self, left, right) -> StereoRig:
+    def predict(self, left, right) -> Calibration:
         key = int(np.asarray(left, dtype=np.int64).sum())
         self.calls.append(key)
         rig = self.truth[key]
         shifted = {k: getattr(rig, k) + self.SHIFT.get(k, 0.0) for k in rig.to_dict()}
-        return StereoRig(**shifted, extra={"uncertainty": dict(self.SIGMA), "disparity": 7.0})
+        size = (left.shape[1], left.shape[0])
+        return Calibration(StereoRig(**shifted), sigma=dict(self.SIGMA), image_size=size, disparity=7.0)
 
 
 def test_hybrid_fuses_network_prior_with_geometry(dataset):
@@ -198,44 +198,16 @@ def test_unknown_method_and_empty_split(dataset):
         evaluate_geometric(dataset, split="test")  # two train episodes only
 
 
-def _evaluate_parser(with_method: bool) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser()
-    for flag in ("--data", "--out", "--checkpoint"):
-        parser.add_argument(flag)
-    parser.add_argument("--split", default="test", choices=("train", "val", "test", "all"))
-    if with_method:  # the evaluate command's own: the method name written into metrics.json
-        parser.add_argument("--method")
-    register_evaluate_options(parser)
-    return parser
-
-
-@pytest.mark.parametrize("with_method", [False, True])
-def test_evaluate_options_and_run(dataset, tmp_path, capsys, with_method):
-    parser = _evaluate_parser(with_method)
-    args = parser.parse_args(["--data", str(dataset), "--out", str(tmp_path / "o"), "--method", "mn-cpl-a"])
-    assert run_refined(args) is None and not (tmp_path / "o").exists()  # not one of ours
-    args = parser.parse_args(
-        [
-            "--method",
-            "geometric",
-            "--data",
-            str(dataset),
-            "--split",
-            "all",
-            "--out",
-            str(tmp_path / "o"),
-            "--limit",
-            "3",
-            "--synth-right",
-        ]
-    )
-    assert run_refined(args) == 0
-    data = json.loads((tmp_path / "o" / "metrics.json").read_text())
+def test_evaluate_geometric_and_hybrid_from_the_command_line(dataset, tmp_path, capsys):
+    out = tmp_path / "o"
+    args = ["evaluate", "--method", "geometric", "--data", str(dataset), "--split", "all", "--out", str(out)]
+    assert main(args + ["--limit", "3", "--synth-right", "--quiet"]) == 0
+    data = json.loads((out / "metrics.json").read_text())
     assert (data["method"], data["split"], data["n"], data["synth_right"]) == ("geometric", "all", 3, True)
     assert "pitch median" in capsys.readouterr().out
-    args = parser.parse_args(["--method", "hybrid", "--data", str(dataset), "--out", str(tmp_path / "h")])
-    with pytest.raises(StereocalibError, match="--checkpoint"):
-        run_refined(args)
+    bad = ["evaluate", "--method", "geometric", "--dataset", "kitti-odometry", "--root", str(tmp_path)]
+    assert main(bad + ["--out", str(tmp_path / "k")]) == 2
+    assert "synthetic data only" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

@@ -15,10 +15,11 @@ import torch
 
 from stereocalib.cli import main
 from stereocalib.cli.export import TOLERANCE, check_onnx
+from stereocalib.core.images import resize
 from stereocalib.core.params import RIG_FIELDS
 from stereocalib.errors import StereocalibError
-from stereocalib.inference.calibrator import META, SHIPPED_FORMAT, WEIGHTS, Calibrator, ship
-from stereocalib.training.transforms import resize
+from stereocalib.inference.calibrator import META, SHIPPED_FORMAT, WEIGHTS, Calibrator
+from stereocalib.training.shipping import measure_on, ship
 from test_calibrator import make_checkpoint, street_pair
 
 
@@ -56,7 +57,7 @@ def test_onnx_matches_pytorch_and_its_documented_decoding(tiny, tmp_path):
     ]
     z = ort.InferenceSession(str(path)).run(["z"], {"left": net[0], "right": net[1]})[0][0]
     q = {n: z[i] * meta["std"][i] + meta["mean"][i] for i, n in enumerate(meta["outputs"])}
-    rig = cal.predict(left, right)
+    rig = cal.predict(left, right).rig
     assert rig.fx == pytest.approx(math.exp(q["fx"]) * w, rel=1e-4)
     assert rig.v0 == pytest.approx(q["v0"] * h - 0.5 + y0, rel=1e-4)
     assert rig.pitch == pytest.approx(q["pitch"], rel=1e-3, abs=1e-6)
@@ -90,7 +91,11 @@ def test_ship_writes_a_small_shipped_model_that_loads_like_the_checkpoint(tiny, 
     meta = json.loads((out / META).read_text())
     assert meta["format"] == SHIPPED_FORMAT and meta["weights"]["parameters"] == "float16"
     assert (out / WEIGHTS).stat().st_size == result["bytes"] <= 25e6
-    assert meta["config"]["input_size"] == [64, 32] and len(meta["target_statistics"]["mean"]) == 15
+    assert (
+        meta["model"]["input_size"] == [64, 32]
+        and "lr" not in meta["model"]
+        and len(meta["target_statistics"]["mean"]) == 15
+    )
     stats = meta["uncertainty"]
     assert stats["pairs"] == result["validation"]["pairs"] > 0 and stats["image_size"] == [64, 32]
     assert all(stats["sigma_scale_free"][n] > 0 for n in ("fx", "u0", "baseline", "pitch"))
@@ -100,13 +105,13 @@ def test_ship_writes_a_small_shipped_model_that_loads_like_the_checkpoint(tiny, 
     shipped, original = Calibrator.load(out), Calibrator.load(tiny)
     left, right = street_pair(128, 64, seed=7)
     a, b = shipped.predict(left, right), original.predict(left, right)
-    assert a.fx == pytest.approx(b.fx, rel=1e-2) and a.u0 == pytest.approx(b.u0, rel=1e-2)
-    assert a.extra["uncertainty_source"] == f"validation split ({stats['pairs']} pairs)"
+    assert a.rig.fx == pytest.approx(b.rig.fx, rel=1e-2) and a.rig.u0 == pytest.approx(b.rig.u0, rel=1e-2)
+    assert a.diagnostics["uncertainty_source"] == f"validation split ({stats['pairs']} pairs)"
     # The stored scale is what the validation split measures with the checkpoint itself (sqrt(pi/2) MAE).
-    measured = Calibrator.load(tiny, val_data=dataset).stats
+    measured = measure_on(Calibrator.load(tiny), dataset)
     assert measured.sigma == pytest.approx(stats["sigma_scale_free"], rel=1e-6)
-    fx_sigma = a.extra["uncertainty_parts"]["validation"]["fx"]
-    assert fx_sigma == pytest.approx(a.fx * math.sinh(stats["sigma_scale_free"]["fx"]), rel=1e-6)
-    assert set(a.extra["uncertainty"]) >= set(RIG_FIELDS)
+    fx_sigma = a.diagnostics["uncertainty_parts"]["validation"]["fx"]
+    assert fx_sigma == pytest.approx(a.rig.fx * math.sinh(stats["sigma_scale_free"]["fx"]), rel=1e-6)
+    assert set(a.sigma) >= set(RIG_FIELDS)
     # A shipped folder is also what Calibrator.load() reads by default.
-    assert np.isfinite(Calibrator.load(out / META).predict(left, right).fx)
+    assert np.isfinite(Calibrator.load(out / META).predict(left, right).rig.fx)

@@ -21,7 +21,7 @@ from stereocalib.training.checkpoint import load_checkpoint
 from stereocalib.training.config import TrainConfig
 from stereocalib.training.loaders import StereoDataModule, check_split_protocol
 from stereocalib.training.module import lr_factor, recompute_batchnorm
-from stereocalib.training.transforms import PrepareSample, mirror_rig
+from stereocalib.training.transforms import PrepareSample
 
 CONFIGS = Path(__file__).resolve().parents[1] / "src" / "stereocalib" / "assets" / "configs"
 METHODS = ("mn-baseline", "mn-cpl-u", "mn-cpl-a", "sn-baseline", "sn-cpl-u", "sn-cpl-a")
@@ -83,7 +83,7 @@ def right_camera(rig: StereoRig) -> StereoRig:
 
 def test_mirror_rig_is_the_mirror_image_of_the_right_camera():
     W = 64
-    mirrored = mirror_rig(RIG, W)
+    mirrored = RIG.mirrored(W)
     rng = np.random.default_rng(0)
     points = np.stack([rng.uniform(5, 40, 20), rng.uniform(-5, 5, 20), rng.uniform(-1, 3, 20)], -1)
     for X, Y, Z in points:
@@ -96,9 +96,9 @@ def test_mirror_rig_is_the_mirror_image_of_the_right_camera():
         u_nr, v_nr, _ = right_camera(mirrored).vehicle_to_pixel(X, -Y, Z)
         assert (u_nr, v_nr) == pytest.approx((W - 1 - u_l, v_l), abs=1e-9)
     assert (mirrored.yaw, mirrored.roll, mirrored.pitch) == pytest.approx((-RIG.yaw, -RIG.roll, RIG.pitch))
-    assert mirror_rig(mirrored, W).to_dict() == pytest.approx(RIG.to_dict())
+    assert mirrored.mirrored(W).to_dict() == pytest.approx(RIG.to_dict())
     flat = RIG.replace(yaw=0.0, roll=0.0)
-    assert mirror_rig(flat, W).ty == pytest.approx(flat.baseline - flat.ty)
+    assert flat.mirrored(W).ty == pytest.approx(flat.baseline - flat.ty)
 
 
 def test_mirrored_sample_labels_follow_the_geometry(monkeypatch):
@@ -116,7 +116,7 @@ def test_mirrored_sample_labels_follow_the_geometry(monkeypatch):
     assert out["ref"].tolist() == pytest.approx([W - 1 - 12.0 + 3.0, 25.0])
     assert out["size"].tolist() == [W, H]
     # Dense points move the same way: their 3D points are mirrored.
-    new_rig = mirror_rig(RIG, W)
+    new_rig = RIG.mirrored(W)
     for u, v, d in out["points"].tolist():
         assert (u, v, d) == pytest.approx((W - 1 - 10 + 4.0, 20.0, 4.0))
         assert np.array(new_rig.pixel_to_vehicle(u, v, d)) == pytest.approx(

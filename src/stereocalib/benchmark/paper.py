@@ -1,8 +1,8 @@
 """The paper's published numbers (Tables 1-6 and the dataset statistics), to set beside ours.
 
-Transcribed from the LaTeX source (``shared/paper/``) into ``data/paper_tables.json``; the file records its
+Transcribed from the paper's LaTeX source into ``assets/paper_tables.json``; the file records its
 source. They are references to compare with: the authors' NMAE uses the signed mean and their HFoV
-"degrees" are radians (DESIGN section 5), so compare with our ``nmae_paper`` column, not ``nmae``.
+"degrees" are radians (docs/design.md section 2), so compare with our ``nmae_paper`` column, not ``nmae``.
 """
 
 from __future__ import annotations

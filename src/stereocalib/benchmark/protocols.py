@@ -1,4 +1,4 @@
-"""Benchmark protocols (DESIGN section 6) and the two run sizes.
+"""Benchmark protocols (docs/design.md section 7) and the two run sizes.
 
 A protocol fixes the data (preset, split protocol, towns) and how the test pairs are shown to the model;
 a size fixes how much data, which backbone and how many epochs. Several protocols share one generated

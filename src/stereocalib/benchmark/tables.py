@@ -91,7 +91,7 @@ def protocol_tables(results: Path, protocol: str, methods: dict[str, dict]) -> s
         ]
         theirs_acc = {f"paper: {m}": {"hfov_acc": v} for m, v in published("hfov_acc", paper_data).items()}
         parts += [
-            "\nThe paper's Table 4 (its thresholds are radians computed as degrees, DESIGN section 5):\n\n",
+            "\nThe paper's Table 4 (its thresholds are radians computed as degrees, docs/design.md section 2):\n\n",
             metrics_table_markdown(theirs_acc, [str(t) for t in range(6)], "hfov_acc"),
         ]
     return "".join(parts)

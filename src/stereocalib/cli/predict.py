@@ -50,7 +50,11 @@ def register(sub) -> None:
         "--format", choices=FORMATS, default="cityscapes", help="calibration file format (default cityscapes)"
     )
     p.add_argument("--out", help="write the calibration to this file (atomically) in --format")
-    p.add_argument("--json", action="store_true", help="machine-readable output only (no summary, no progress bar)")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="the JSON calibration on stdout whatever --format (no summary, no progress bar)",
+    )
     p.add_argument(
         "--no-mirror",
         action="store_true",
@@ -159,10 +163,13 @@ def run(args) -> int:
         result = calibrator.predict(left, right, refine=args.refine)
 
     w, h = result.image_size
-    if args.out:
+    text = json.dumps(result.to_json(), indent=2, allow_nan=False)
+    if args.out and args.format == "cityscapes":  # the native file keeps the uncertainty and diagnostics
+        atomic_write_text(args.out, text + "\n")
+    elif args.out:
         write_calibration(result.rig, args.out, args.format, width=w, height=h)
     if args.json or args.out or args.format == "cityscapes":
-        print(json.dumps(result.to_json(), indent=2, allow_nan=False))
+        print(text)
     else:
         print(dumps_calibration(result.rig, args.format, width=w, height=h), end="")
     if not args.json:

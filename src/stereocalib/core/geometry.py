@@ -1,4 +1,4 @@
-"""Batched, differentiable camera geometry in PyTorch (DESIGN section 1; paper Eq. 4a-5c generalised).
+"""Batched, differentiable camera geometry in PyTorch (docs/design.md section 1; paper Eq. 4a-5c generalised).
 
 Frames: camera x_cam along the optical axis (depth), y_cam left, z_cam up; vehicle x forward, y left, z up;
 metres. Pixels: u right, v down, pixel centres at integer coordinates. Angles in radians, positive pitch tilts

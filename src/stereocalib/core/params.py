@@ -1,4 +1,4 @@
-"""Names, units and order of the calibration parameters (DESIGN section 1).
+"""Names, units and order of the calibration parameters (docs/design.md section 1).
 
 One place for the parameter vocabulary every module shares: the rig fields, the paper's per-sample proxy
 variable (disparity at the reference pixel) and the derived 3D point (X, Y, Z).

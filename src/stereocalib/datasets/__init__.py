@@ -9,7 +9,7 @@ KIND --root DIR`` and the trainer). Items are the dicts of :mod:`stereocalib.dat
 
 Kinds, their classes, splits (``split=None``: every split present) and whether they carry disparity:
 
-- ``synthetic``: :class:`stereocalib.synth.writer.SyntheticDataset`; train, val, test; disparity.
+- ``synthetic``: :class:`stereocalib.datasets.synthetic.SyntheticDataset`; train, val, test; disparity.
 - ``cvgl``: :class:`.cvgl.CVGL`; Town1, Town2; no disparity.
 - ``cityscapes``: :class:`.cityscapes.Cityscapes`; train, val, test, train_extra; disparity.
 - ``tsinghua-daimler``: :class:`.tsinghua_daimler.TsinghuaDaimler`; train, valid, test, NonVRU; disparity.
@@ -43,7 +43,7 @@ from stereocalib.errors import StereocalibError
 
 #: kind -> (module, class); imported on first use (the synthetic engine pulls in the renderer).
 _CLASSES = {
-    "synthetic": ("stereocalib.synth.writer", "SyntheticDataset"),
+    "synthetic": ("stereocalib.datasets.synthetic", "SyntheticDataset"),
     "cvgl": ("stereocalib.datasets.cvgl", "CVGL"),
     "cityscapes": ("stereocalib.datasets.cityscapes", "Cityscapes"),
     "tsinghua-daimler": ("stereocalib.datasets.tsinghua_daimler", "TsinghuaDaimler"),

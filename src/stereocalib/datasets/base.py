@@ -55,7 +55,7 @@ def require_dir(path: Path, what: str) -> Path:
 
 def load_image(path: Path) -> torch.Tensor:
     """An image file as float32 (3, H, W) in [0, 1], decoded by :func:`stereocalib.core.images.read_rgb`."""
-    return torch.from_numpy(read_rgb(path)).permute(2, 0, 1).float().div(255.0).contiguous()
+    return torch.from_numpy(read_rgb(path).copy()).permute(2, 0, 1).float().div(255.0).contiguous()
 
 
 def read_disparity_png(path: Path, offset: float) -> np.ndarray:

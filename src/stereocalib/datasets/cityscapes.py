@@ -8,7 +8,7 @@ Layout (as downloaded from cityscapes-dataset.com, packages ``leftImg8bit_trainv
     <root>/disparity/<split>/<city>/<city>_<seq>_<frame>_disparity.png   uint16, d = (p - 1) / 256, 0 invalid
     <root>/camera/<split>/<city>/<city>_<seq>_<frame>_camera.json        the project's native camera JSON
 
-The camera JSON gives every StereoRig field in our frames (DESIGN section 1). ``camera/`` is required;
+The camera JSON gives every StereoRig field in our frames (docs/design.md section 1). ``camera/`` is required;
 ``rightImg8bit/`` may be absent only with ``synth_right=True`` (the paper's protocol); ``disparity/`` is
 optional (then ``disparity`` is None). Where a modality's ``<split>`` folder exists, every left image must
 have its file there.

@@ -4,7 +4,7 @@ Layout: ``<root>/Town1/episode_xxx/LeftRGB_xxxxx.png``, ``RightRGB_xxxxx.png`` a
 episode with ``key: value`` lines ``fov``, ``x``, ``y``, ``z``, ``pitch``, ``yaw``, ``roll`` (fov and angles
 in degrees). ``root`` may also be one town folder (holding ``episode*`` folders). Splits: the towns.
 
-Labels use CVGL semantics (DESIGN section 1): x, y, z, pitch, yaw, roll are the right camera's offset
+Labels use CVGL semantics (docs/design.md section 1): x, y, z, pitch, yaw, roll are the right camera's offset
 from the left one, not a mount pose in a vehicle frame. They are mapped exactly as the paper does:
 fx = fy = W / (2 tan(fov / 2)), u0 = W / 2, v0 = H / 2 (= W / 2 on CVGL's square images), baseline = tx = x,
 ty = y, tz = z in the file's units, pitch, yaw, roll converted from degrees to radians. No disparity.

@@ -9,7 +9,7 @@ no mount pose (tx .. roll NaN). ``root`` is one scene folder or a folder of scen
 
 Disparity convention: Middlebury's ``disp0.pfm`` holds d with x_right = x_left - d, and depth = f b / (d +
 doffs). Our disparity is d + doffs, so that depth = fx * baseline / disparity holds as everywhere in the
-project (DESIGN section 1); ``meta['doffs']`` keeps doffs. The images themselves are as published: the
+project (docs/design.md section 1); ``meta['doffs']`` keeps doffs. The images themselves are as published: the
 right image's principal point is u0 + doffs.
 
 PFM: header ``Pf`` (grey) or ``PF`` (colour), ``W H``, scale (negative: little-endian, positive:

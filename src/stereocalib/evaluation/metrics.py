@@ -1,4 +1,4 @@
-"""Evaluation metrics (DESIGN section 4) over a test set, per parameter, on numpy arrays or torch tensors.
+"""Evaluation metrics (docs/design.md section 7) over a test set, per parameter, on numpy arrays or torch tensors.
 
 Inputs of shape (N,) or (N, P) (one column per parameter) are converted to float64 numpy; every
 per-parameter function reduces over axis 0. Samples whose ground truth is NaN are skipped (real datasets
@@ -89,7 +89,7 @@ def truncate(x, decimals: int = 3):
 
 
 def nmae_paper(y_true, y_pred):
-    """The reference code's NMAE variant, only to sit beside the paper's tables (DESIGN section 5).
+    """The reference code's NMAE variant, only to sit beside the paper's tables (docs/design.md section 2).
 
     MAE / mean(y) with the *signed* mean in the denominator (hence the paper's negative NMAE for parameters
     with negative values), truncated toward zero to 3 decimals (0.1239 -> 0.123, -0.1239 -> -0.123).
@@ -153,7 +153,7 @@ def auc(err_deg, max_deg: float) -> float:
     return float(np.sum(np.diff(x) * (recall[1:] + recall[:-1]) / 2.0) / max_deg)
 
 
-# --- the metrics.json structure (DESIGN section 6) ---------------------------------------------------------
+# --- the metrics.json structure (docs/design.md section 7) ---------------------------------------------------------
 def _columns(y, names: Sequence[str] | None, what: str) -> dict[str, np.ndarray]:
     if isinstance(y, Mapping):
         return {k: as_array(v).reshape(-1) for k, v in y.items()}
@@ -175,7 +175,7 @@ def evaluate_predictions(
     params: Sequence[str] | None = None,
     names: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """All metrics of one method on one test set, in the ``metrics.json`` layout of DESIGN section 6.
+    """All metrics of one method on one test set, in the ``metrics.json`` layout of docs/design.md section 7.
 
     ``y_true``/``y_pred``: {param: (N,)} dicts, or (N, P) arrays/tensors with column ``names``; angles in
     radians. ``width``: image width in px (scalar or per sample) for the HFoV metrics, computed from fx.

@@ -64,7 +64,7 @@ def predict_dataset(calibrator: Calibrator, dataset, limit: int | None = None, p
         samples = [dataset[i] for i in range(start, min(n, start + BATCH_SIZE))]
         results = calibrator.predict_batch([(as_uint8(s["left"]), as_uint8(s["right"])) for s in samples])
         for sample, result in zip(samples, results):
-            values = {**result.rig.to_dict(), "disparity": result.disparity}
+            values = result.values()
             pred.append([values[name] for name in calibrator.names])
             known = truth(sample)
             true.append([known[name] for name in OUTPUTS])

@@ -1,7 +1,7 @@
 """The benchmark rows of the geometric refinement (beyond the paper): ``geometric`` and ``hybrid``.
 
-Both run :func:`stereocalib.refine.refine` on every pair of a synthetic dataset split (DESIGN section 3) and
-build the metrics.json of DESIGN section 6 (with ``method``, ``dataset`` and ``split``):
+Both run :func:`stereocalib.refine.refine` on every pair of a synthetic dataset split (docs/design.md section 3) and
+build the metrics.json of docs/design.md section 7 (with ``method``, ``dataset`` and ``split``):
 
 - ``geometric``: geometry alone, given the pair's true fx, fy, u0, v0 and baseline. The ground-plane fit of the
   SGBM disparity gives pitch, roll and tz; the same disparity map gives the disparity proxy at the reference
@@ -70,7 +70,7 @@ def ground_disparity(rig: StereoRig, u: float, v: float) -> float:
     """Disparity (px) at pixel (u, v) of the ground plane Z = 0 seen by ``rig``; NaN above the horizon.
 
     The ray x_cam * (1, -(u - u0)/fx, -(v - v0)/fy) meets the ground where n . p + tz = 0, n = R^T e_z the up
-    direction in camera coordinates (DESIGN section 1), so x_cam = -tz / (n . r) and d = fx * baseline / x_cam.
+    direction in camera coordinates (docs/design.md section 1), so x_cam = -tz / (n . r) and d = fx * baseline / x_cam.
     """
     ray = np.array([1.0, -(u - rig.u0) / rig.fx, -(v - rig.v0) / rig.fy])
     along = float(rig.rotation()[2] @ ray)
@@ -194,7 +194,7 @@ def evaluate_pair(sample: dict[str, Any], method: str, prior_of: PriorFn, synth_
 
 
 def metrics_of(predictions: pd.DataFrame, method: str) -> dict[str, Any]:
-    """The metrics.json blocks (DESIGN section 6) of a method's predictions.csv rows; see the module docstring
+    """The metrics.json blocks (docs/design.md section 7) of a method's predictions.csv rows; see the module docstring
     for the None of outputs it was given or did not estimate, and the ``refine`` block of fit statistics."""
     skipped = set(GIVEN[method]) | set(NOT_ESTIMATED[method])
     estimated = [p for p in OUTPUTS if p not in skipped]

@@ -16,7 +16,7 @@ from types import MappingProxyType
 from typing import Any
 
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.params import RIG_FIELDS
+from stereocalib.core.params import POINT, RIG_FIELDS
 
 
 def json_safe(value: Any) -> Any:
@@ -42,7 +42,8 @@ class Calibration:
 
     rig: the estimate (fields not estimated are NaN); sigma: {parameter: 1-sigma} for the rig fields and
     ``disparity`` (px, m, rad; NaN unknown); image_size: (W, H) px of the images calibrated; disparity: px at the
-    model's reference pixel (NaN if the model predicts none); warnings: one line each; diagnostics: ``model``,
+    model's reference pixel (NaN if the model predicts none); point: that pixel's (X, Y, Z) in the vehicle frame, m
+    (NaN if none); warnings: one line each; diagnostics: ``model``,
     ``crop`` [x0, y0, w, h], ``uncertainty_parts`` {validation, mirror}, ``uncertainty_source``, and when they
     apply ``refine`` (the ground-plane fit) and ``frames`` (frames fused).
     """
@@ -51,6 +52,7 @@ class Calibration:
     sigma: Mapping[str, float]
     image_size: tuple[int, int]
     disparity: float = math.nan
+    point: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     warnings: tuple[str, ...] = ()
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
 
@@ -58,6 +60,7 @@ class Calibration:
         object.__setattr__(self, "sigma", _frozen({k: float(v) for k, v in self.sigma.items()}))
         object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
         object.__setattr__(self, "disparity", float(self.disparity))
+        object.__setattr__(self, "point", tuple(float(x) for x in self.point))
         object.__setattr__(self, "warnings", tuple(str(w) for w in self.warnings))
         object.__setattr__(self, "diagnostics", _frozen(self.diagnostics))
 
@@ -65,6 +68,10 @@ class Calibration:
     def hfov_deg(self) -> float:
         """Horizontal field of view of the rig at :attr:`image_size`, degrees."""
         return math.degrees(self.rig.hfov(self.image_size[0]))
+
+    def values(self) -> dict[str, float]:
+        """Every estimated output by name: the rig fields, ``disparity`` and the point's X, Y, Z (NaN unknown)."""
+        return {**self.rig.to_dict(), "disparity": self.disparity, **dict(zip(POINT, self.point))}
 
     def replace(self, **changes: Any) -> Calibration:
         return dataclasses.replace(self, **changes)

@@ -37,7 +37,7 @@ from stereocalib import __version__
 from stereocalib.atomic import atomic_write_bytes
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.images import as_rgb, check_pair, resize
-from stereocalib.core.params import RIG_FIELDS
+from stereocalib.core.params import POINT, RIG_FIELDS
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
 from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
@@ -49,8 +49,9 @@ WEIGHTS = "model.safetensors"
 META = "model.json"
 SHIPPED_FORMAT = "stereocalib-shipped-model"
 NO_SHIPPED_MODEL = "no shipped model in this install; pass --model CKPT"
-#: Parameters a Calibrator reports (those its network predicts), in this order; X, Y, Z are internal.
-REPORTED = RIG_FIELDS + ("disparity",)
+#: Outputs a Calibrator decodes (those of them its network predicts), in this order: the rig, the reference pixel's
+#: disparity and its 3D point X, Y, Z (the paper's proxy variables; evaluated, not part of a calibration file).
+REPORTED = RIG_FIELDS + ("disparity",) + POINT
 #: Pairs per forward pass in :meth:`Calibrator.predict_batch`.
 BATCH_SIZE = 32
 #: How the raw network outputs decode to real units (written into exported ONNX files).
@@ -128,7 +129,9 @@ class Calibrator:
             source="training-label spread (no validation statistics: an upper bound)",
         )
         self.source = source
-        self.tta = tta
+        # The Average method ignores its images: a mirror pass would only move its constant answer (u0 -> the
+        # image centre, ty, yaw, roll -> their mirror means), so it has none.
+        self.tta = tta and config.arch != "average"
         self.info = dict(info or {})
 
     # --- loading -------------------------------------------------------------------------------------------
@@ -226,6 +229,7 @@ class Calibrator:
         out = StereoRig.from_dict(named).resized(self.input_size, size).to_dict()
         if "disparity" in named:
             out["disparity"] = named["disparity"] * size[0] / self.input_size[0]
+        out.update({n: named[n] for n in POINT if n in named})  # metres: independent of the image size
         return out
 
     def _calibration(self, values: np.ndarray, mirror: np.ndarray, size: tuple[int, int], crop) -> Calibration:
@@ -243,6 +247,7 @@ class Calibrator:
             sigma=sigma,
             image_size=size,
             disparity=estimate.get("disparity", math.nan),
+            point=tuple(estimate.get(n, math.nan) for n in POINT),
             diagnostics={
                 "model": self.source or "in memory",
                 "crop": [x0, y0, w, h],
@@ -377,7 +382,7 @@ class Calibrator:
             results = self.predict_batch([(a, b) for a, b, _, _ in batch])
             for (_, _, truth, episode), result in zip(batch, results):
                 size = np.array([result.image_size], dtype=np.float64)
-                value = {**result.rig.to_dict(), "disparity": result.disparity}
+                value = result.values()
                 row = [
                     float(scale_free(n, np.array([value[n]]), size)[0] - scale_free(n, np.array([truth[n]]), size)[0])
                     for n in self.names

@@ -1,7 +1,7 @@
 """Cityscapes camera JSON, the project's native calibration file.
 
 Layout: ``{"extrinsic": {"baseline", "pitch", "roll", "yaw", "x", "y", "z"}, "intrinsic": {"fx", "fy", "u0",
-"v0"}}``; metres and radians, vehicle frame x forward, y left, z up (the same as DESIGN section 1). Unknown
+"v0"}}``; metres and radians, vehicle frame x forward, y left, z up (the same as docs/design.md section 1). Unknown
 (NaN) values are written as JSON ``null`` and read back as NaN. Extra top-level keys are kept in
 ``StereoRig.extra`` on reading and written back.
 """

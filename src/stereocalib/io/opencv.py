@@ -4,7 +4,7 @@ Written keys: ``image_width``/``image_height`` (px, when known); ``camera_matrix
 camera, 3x3) and ``distortion_coefficients`` (1x5 zeros: the rig is rectified); ``R`` (3x3) and ``T`` (3x1)
 of the right camera relative to the left as ``cv2.stereoCalibrate`` defines them (X_right = R X_left + T,
 OpenCV's optical frame x right, y down, z forward, metres): R = I and T = [-baseline, 0, 0] for a rectified
-rig; and the left camera's mount pose in the vehicle frame (DESIGN section 1) under ``mount_x_m``,
+rig; and the left camera's mount pose in the vehicle frame (docs/design.md section 1) under ``mount_x_m``,
 ``mount_y_m``, ``mount_z_m``, ``mount_pitch_rad``, ``mount_yaw_rad``, ``mount_roll_rad``. Unknown values are
 written as ``.Nan``. Numbers use Python's shortest round-trip repr, so round trips are exact.
 

@@ -1,6 +1,6 @@
 """Ground-plane fit of a rectified disparity map -> the left camera's pitch, roll and height tz.
 
-Frames (DESIGN section 1): camera x forward (optical axis), y left, z up; R = Rz(yaw) Ry(pitch) Rx(roll) maps
+Frames (docs/design.md section 1): camera x forward (optical axis), y left, z up; R = Rz(yaw) Ry(pitch) Rx(roll) maps
 camera to vehicle, ground at Z = 0. A camera point p lies on the ground when e_z . (R p + t) = 0, i.e.
 n . p + tz = 0 with the up normal in camera coordinates n = R^T e_z (the third row of R):
 

@@ -4,7 +4,7 @@ A preset says how a rig is drawn per episode and how the frames of an episode ar
 Ranges are (low, high) and sampled uniformly; angles are given in degrees here (configuration, an edge of
 the code) and stored in radians in every :class:`~stereocalib.StereoRig`.
 
-``driving`` (the default): a rectified pair on a vehicle, labels in the section-1 semantics of DESIGN.md.
+``driving`` (the default): a rectified pair on a vehicle, labels in the semantics of docs/design.md section 1.
     HFoV 40-120 deg, fy/fx 0.98-1.02, principal point within +-3 % of the image centre ((W-1)/2, (H-1)/2),
     baseline 0.1-0.8 m, left camera at tx 0-2.5 m, ty +-0.5 m, tz 1.0-2.5 m in the vehicle frame (origin on
     the road, z up), pitch -8..+15 deg (positive looks down), yaw +-5 deg, roll +-3 deg. One rig per episode.

@@ -1,4 +1,4 @@
-"""Train/validation/test splits of a synthetic dataset (DESIGN section 3).
+"""Train/validation/test splits of a synthetic dataset (docs/design.md section 3).
 
 Two protocols:
 

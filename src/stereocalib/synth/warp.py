@@ -4,7 +4,7 @@ The paper's real-data protocol needs a right image for datasets that publish one
 the authors subtracted pixels. Here the left image is forward-warped properly:
 
 - Geometry: a left pixel (u, v) with disparity d [px] lands at (u - d, v) in the right image (rectified rig, right
-  camera at y_cam = -baseline; DESIGN section 1).
+  camera at y_cam = -baseline; docs/design.md section 1).
 - Sub-pixel splatting: each image row is a 1-D mesh. Neighbouring left pixels u, u + 1 whose disparities differ by
   less than ``max_jump`` px are one surface; the segment between their targets u - d(u) and u + 1 - d(u + 1) is
   rasterised at every integer right column it covers, colour and disparity interpolated linearly. A constant

@@ -1,4 +1,4 @@
-"""The on-disk synthetic dataset (DESIGN section 3): format, resumable deterministic writer, torch reader.
+"""The on-disk synthetic dataset (docs/design.md section 3): format, resumable deterministic writer, torch reader.
 
 One folder::
 

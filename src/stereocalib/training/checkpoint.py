@@ -33,6 +33,10 @@ class LoadedModel:
     path: Path
     info: dict[str, Any]
 
+    @property
+    def codec(self):
+        return self.model.codec
+
 
 def load_checkpoint(path: str | os.PathLike) -> LoadedModel:
     """Rebuild the network of a checkpoint, load its weights (eval mode, CPU) and its whole training config."""
