@@ -12,13 +12,14 @@ from stereocalib import datasets
 from stereocalib.cli import main
 from test_calibrator import make_checkpoint
 
+# Images at least 32 px a side: evaluate runs the estimator `predict` uses, which refuses smaller pairs.
 CASES = {
     "cvgl": fx.make_cvgl,
-    "cityscapes": fx.make_cityscapes,
-    "tsinghua-daimler": fx.make_tsinghua_daimler,
-    "kitti-raw": fx.make_kitti_raw,
-    "kitti-2015": fx.make_kitti_2015,
-    "kitti-odometry": fx.make_kitti_odometry,
+    "cityscapes": lambda root: fx.make_cityscapes(root, h=32, w=64),
+    "tsinghua-daimler": lambda root: fx.make_tsinghua_daimler(root, h=32, w=64),
+    "kitti-raw": lambda root: fx.make_kitti_raw(root, h=32, w=96),
+    "kitti-2015": lambda root: fx.make_kitti_2015(root, h=32, w=96),
+    "kitti-odometry": lambda root: fx.make_kitti_odometry(root, h=32, w=96),
     "middlebury": fx.make_middlebury_2021,
 }
 

@@ -22,20 +22,6 @@ from stereocalib.evaluation.metrics import evaluate_predictions
 from stereocalib.inference.calibrator import BATCH_SIZE, Calibrator
 
 
-class Mapped:
-    """A dataset with a transform applied to each item (for datasets that take none of their own)."""
-
-    def __init__(self, base, transform) -> None:
-        self.base, self.transform = base, transform
-        self.meta = getattr(base, "meta", {})
-
-    def __len__(self) -> int:
-        return len(self.base)
-
-    def __getitem__(self, i: int):
-        return self.transform(self.base[i])
-
-
 def open_split(
     data: str | os.PathLike,
     split: str | None,
@@ -114,8 +100,8 @@ def evaluate_network(
         "towns": list(towns) if towns else None,
     }
     info = {
-        "preset": dataset.meta.get("preset"),
-        "image_size": dataset.meta.get("size"),
+        "preset": getattr(dataset, "meta", {}).get("preset"),
+        "image_size": getattr(dataset, "meta", {}).get("size"),
         "checkpoint": calibrator.source,
         "backbone": calibrator.config.backbone,
         "input_size": list(calibrator.input_size),
