@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> dict:
         "predict": [sys.executable, "-m", "stereocalib", "predict", files["left"], files["right"], "--json"],
     }
     times: dict[str, list[float]] = {name: [] for name in commands}
-    for name, cmd in commands.items():  # warm the file cache once
+    for cmd in commands.values():  # warm the file cache once
         wall(cmd)
     for _ in range(args.repeats):
         for name, cmd in commands.items():
