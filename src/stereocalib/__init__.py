@@ -3,9 +3,9 @@
 The public names load lazily, so ``import stereocalib`` (and ``stereocalib --help``) stays instant.
 """
 
+from stereocalib._version import __version__
 from stereocalib.errors import StereocalibError
 
-__version__ = "0.1.0"
 __all__ = ["Calibration", "Calibrator", "StereoRig", "StereocalibError", "__version__"]
 
 _LAZY = {

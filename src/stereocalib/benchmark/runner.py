@@ -98,7 +98,7 @@ class BenchmarkRunner:
     def _sibling(self, protocol: Protocol, folder: Path) -> Path | None:
         """A finished dataset of the same preset, seed and run size under another split protocol, if ``folder`` is
         not finished itself: its images are reused (a partly reused ``folder`` resumes the same way)."""
-        from stereocalib.synth.splits import PROTOCOLS
+        from stereocalib.synth.splits import SPLIT_PROTOCOLS
         from stereocalib.synth.writer import read_meta
 
         def finished(path: Path) -> bool:
@@ -110,7 +110,7 @@ class BenchmarkRunner:
 
         if finished(folder):
             return None
-        for other in PROTOCOLS:
+        for other in SPLIT_PROTOCOLS:
             path = folder.with_name(f"{protocol.preset}-{other}-{self.size.name}")
             if other != protocol.split and finished(path):
                 return path

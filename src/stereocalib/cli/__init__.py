@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from stereocalib import __version__
+from stereocalib._version import __version__
 from stereocalib.errors import StereocalibError
 
 #: Subcommands in help order; each is the module ``stereocalib.cli.<name>``.

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from stereocalib.core.camera import hfov
 from stereocalib.core.params import ANGLES, OUTPUTS, UNITS
 
 HFOV_THRESHOLDS_DEG: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
@@ -109,9 +110,8 @@ def median_ae(y_true, y_pred):
 
 
 def hfov_deg(fx, width):
-    """Horizontal field of view H = 2 atan(W / 2 fx) in degrees (fx and W in px)."""
-    with np.errstate(divide="ignore"):
-        return _result(np.degrees(2.0 * np.arctan(as_array(width) / (2.0 * as_array(fx)))))
+    """Horizontal field of view in degrees (:func:`stereocalib.core.camera.hfov`; fx <= 0 has none: NaN)."""
+    return _result(np.degrees(hfov(as_array(fx), as_array(width))))
 
 
 def hfov_error_deg(fx_true, fx_pred, width):

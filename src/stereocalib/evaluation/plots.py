@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 
 from stereocalib.atomic import atomic_open  # noqa: E402
 from stereocalib.core.params import ANGLES, UNITS  # noqa: E402
+from stereocalib.evaluation.metrics import hfov_error_deg  # noqa: E402
 
 
 def _display(name: str, values: np.ndarray) -> tuple[np.ndarray, str]:
@@ -167,10 +168,8 @@ def columns(predictions, prefix: str) -> dict[str, np.ndarray]:
 def hfov_errors_deg(predictions) -> np.ndarray:
     """|HFoV error| (deg) per row of a predictions table with true_fx, pred_fx and width (NaN where unknown)."""
     width = predictions["width"].to_numpy(dtype=float)
-    true, pred = (
-        np.degrees(2 * np.arctan(width / (2 * predictions[c].to_numpy(dtype=float)))) for c in ("true_fx", "pred_fx")
-    )
-    return np.abs(pred - true)
+    true, pred = (predictions[c].to_numpy(dtype=float) for c in ("true_fx", "pred_fx"))
+    return hfov_error_deg(true, pred, width)
 
 
 def evaluation_figures(

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from stereocalib import __version__
+from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.images import as_rgb, check_pair, resize

@@ -24,7 +24,7 @@ import numpy as np
 
 from stereocalib.errors import StereocalibError
 
-PROTOCOLS: tuple[str, ...] = ("frames", "episodes")
+SPLIT_PROTOCOLS: tuple[str, ...] = ("frames", "episodes")
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 #: Keys per block and how many of each block go to each split (in SPLITS order).
 BLOCK = 10
@@ -35,14 +35,14 @@ _SALT = 0x5B117
 
 
 def check_protocol(protocol: str) -> str:
-    if protocol not in PROTOCOLS:
-        raise StereocalibError(f"unknown split protocol {protocol!r}; choose one of {', '.join(PROTOCOLS)}")
+    if protocol not in SPLIT_PROTOCOLS:
+        raise StereocalibError(f"unknown split protocol {protocol!r}; choose one of {', '.join(SPLIT_PROTOCOLS)}")
     return protocol
 
 
 def _block_splits(seed: int, protocol: str, block: int) -> np.ndarray:
     """The split name of each of the BLOCK keys of one block."""
-    rng = np.random.default_rng([_SALT, seed, PROTOCOLS.index(protocol), block])
+    rng = np.random.default_rng([_SALT, seed, SPLIT_PROTOCOLS.index(protocol), block])
     names = np.repeat(np.array(SPLITS), SHARES)
     return names[rng.permutation(BLOCK)]
 

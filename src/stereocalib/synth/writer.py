@@ -42,7 +42,7 @@ import torch
 from PIL import Image
 from tqdm import tqdm
 
-from stereocalib import __version__
+from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import RIG_FIELDS

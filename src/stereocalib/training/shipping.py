@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-from stereocalib import __version__
+from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
 from stereocalib.datasets.sample import as_uint8, truth
 from stereocalib.errors import StereocalibError
