@@ -28,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "real" / "kitti_odometry_00"
 
 
-def errors(rig, truth, width: int) -> dict[str, float]:
-    """Signed errors of fx (px, %), baseline (m, %) and HFoV (deg), with the rig's claimed 1-sigmas."""
-    sigma = rig.extra["uncertainty"]
+def errors(calibration, truth, width: int) -> dict[str, float]:
+    """Signed errors of fx (px, %), baseline (m, %) and HFoV (deg), with the calibration's claimed 1-sigmas."""
+    rig, sigma = calibration.rig, calibration.sigma
     return {
         "fx": rig.fx,
         "fx_err_px": rig.fx - truth.fx,
@@ -61,9 +61,9 @@ def main(argv: list[str] | None = None) -> dict:
     t0 = time.perf_counter()
     _, frames = calibrator.predict_sequence([(n, str(a), str(b)) for n, a, b in pairs], progress=False)
     seconds = time.perf_counter() - t0
-    rigs = [f.rig for f in frames if f.rig is not None]
-    width = rigs[0].extra["image_size"][0]
-    per_frame = [{"frame": f.name, **errors(f.rig, truth, width)} for f in frames if f.rig is not None]
+    rigs = [f.calibration for f in frames if f.calibration is not None]
+    width = rigs[0].image_size[0]
+    per_frame = [{"frame": f.name, **errors(f.calibration, truth, width)} for f in frames if f.calibration is not None]
 
     keys = (
         "fx_err_px",
@@ -93,13 +93,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     results = {
         "dataset": args.data.name,
-        "image_size": rigs[0].extra["image_size"],
+        "image_size": list(rigs[0].image_size),
         "model": args.model or "shipped",
         "uncertainty_source": calibrator.stats.source,
         "truth": {"fx": truth.fx, "baseline": truth.baseline},
         "note": "mean absolute errors over all windows of N consecutive frames; *_sigma: the mean claimed 1-sigma",
         "frames": per_frame,
-        "skipped": [f.name for f in frames if f.rig is None],
+        "skipped": [f.name for f in frames if f.calibration is None],
         "single_frame": fused["1"],
         "fused": fused,
         "seconds_per_frame": seconds / len(frames),

@@ -24,7 +24,8 @@ from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.inference.calibrator import Calibrator
 
 
-def error_row(rig, truth) -> dict[str, float]:
+def error_row(calibration, truth) -> dict[str, float]:
+    rig = calibration.rig
     return {
         "fx_pct": 100 * abs(rig.fx / truth.fx - 1),
         "baseline_pct": 100 * abs(rig.baseline / truth.baseline - 1),
