@@ -2,8 +2,9 @@
 
 Every step is a `stereocalib` subprocess, so a crash in one cell does not end the run, and every step
 resumes: `generate` continues a dataset, `train --resume` continues from ``last.ckpt``, and a cell whose
-``metrics.json`` exists for this run size is skipped. Protocols whose training data and options agree share
-one trained model (e.g. `driving-episodes` and `synth-right` differ only at test time).
+``metrics.json`` exists for this run size and evaluation path (:data:`EVALUATION_PATH`) is skipped. Protocols
+whose training data and options agree share one trained model (e.g. `driving-episodes` and `synth-right` differ
+only at test time).
 Layout: ``<work>/data/<preset>-<split>-<size>/``, ``<work>/runs/<size>/<train-key>/<method>/``,
 ``<results>/<protocol>/<method>/{metrics.json, cell.json}``.
 """
@@ -20,6 +21,10 @@ from pathlib import Path
 from stereocalib.atomic import atomic_write_text
 from stereocalib.benchmark.protocols import Protocol, RunSize
 from stereocalib.errors import StereocalibError
+
+#: How a cell's models were evaluated. A cell written by another path is stale and runs again (its trained model
+#: is reused when its run folder is there): "estimator" = through Calibrator.predict_batch, as `predict` does.
+EVALUATION_PATH = "estimator"
 
 #: Geometry rows (issue: refinement from the pair itself): method -> the network giving its prior (None: the
 #: true intrinsics and baseline are given instead).
@@ -145,7 +150,8 @@ class BenchmarkRunner:
         out = self.results / protocol.name / method
         info = out / "cell.json"
         if (out / "metrics.json").exists() and info.exists():
-            if json.loads(info.read_text()).get("size") == self.size.name:
+            record = json.loads(info.read_text())
+            if record.get("size") == self.size.name and record.get("evaluation") == EVALUATION_PATH:
                 self.log(f"[{protocol.name} / {method}] done, skipping")
                 return out
         self.log(f"[{protocol.name} / {method}]")
@@ -173,6 +179,7 @@ class BenchmarkRunner:
             "description": protocol.description,
             "method": method,
             "size": self.size.name,
+            "evaluation": EVALUATION_PATH,
             "pairs": self.size.pairs,
             "image_size": self.size.size.get(protocol.preset),
             "backbone": self.size.backbone,
