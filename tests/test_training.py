@@ -12,7 +12,6 @@ import pytest
 import torch
 
 from stereocalib.cli import main
-from stereocalib.cli.train import train
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import OUTPUTS
 from stereocalib.datasets.sample import make_sample
@@ -21,6 +20,7 @@ from stereocalib.training.checkpoint import load_checkpoint
 from stereocalib.training.config import TrainConfig
 from stereocalib.training.loaders import StereoDataModule, check_split_protocol
 from stereocalib.training.module import lr_factor, recompute_batchnorm
+from stereocalib.training.trainer import train
 from stereocalib.training.transforms import PrepareSample
 
 CONFIGS = Path(__file__).resolve().parents[1] / "src" / "stereocalib" / "assets" / "configs"

@@ -13,15 +13,9 @@ Lightning's usual MASTER_ADDR/NODE_RANK environment or through SLURM).
 
 from __future__ import annotations
 
-import os
-import warnings
 from pathlib import Path
-from typing import Any
 
-from stereocalib.atomic import atomic_open
 from stereocalib.errors import StereocalibError
-
-CHECKPOINTS = ("best.ckpt", "last.ckpt")
 
 
 def register(sub) -> None:
@@ -77,156 +71,10 @@ def _devices(text: str):
         raise StereocalibError(f"--devices {text!r}: expected auto, a count or a list like 0,1") from None
 
 
-def _prepare_run(out: Path, resume: bool) -> None:
-    if resume:
-        if not (out / "last.ckpt").is_file():
-            raise StereocalibError(f"{out / 'last.ckpt'}: nothing to resume; train without --resume first")
-        return
-    existing = [name for name in CHECKPOINTS if (out / name).exists()]
-    if existing:
-        raise StereocalibError(
-            f"{out}: already holds {', '.join(existing)}; pass --resume to continue it or choose a new --out"
-        )
-    out.mkdir(parents=True, exist_ok=True)
-
-
-def train(
-    config,
-    data: str | os.PathLike,
-    out: str | os.PathLike,
-    *,
-    resume: bool = False,
-    split: str | None = None,
-    accelerator: str = "auto",
-    devices: Any = "auto",
-    strategy: str = "auto",
-    num_nodes: int = 1,
-    progress: bool = True,
-) -> dict[str, Any]:
-    """Train ``config`` (a :class:`~stereocalib.training.config.TrainConfig`) on ``data`` into ``out``.
-
-    Returns a summary: best checkpoint, its validation error, epochs run, and the BatchNorm re-estimation
-    result. Deterministic for a given seed on the CPU.
-    """
-    import lightning as L
-    import torch
-    from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
-    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
-
-    from stereocalib.training.checkpoint import load_checkpoint, update_weights
-    from stereocalib.training.curves import plot_curves
-    from stereocalib.training.loaders import StereoDataModule, check_split_protocol, label_targets
-    from stereocalib.training.module import (
-        MONITOR,
-        CalibrationModule,
-        mean_predictor_error,
-        recompute_batchnorm,
-        validation_error,
-    )
-
-    # Expected here: the run folder holds config.yaml before the first checkpoint; and a Lightning-internal
-    # deprecation notice that users cannot act on.
-    warnings.filterwarnings("ignore", message=r"Checkpoint directory .* exists and is not empty")
-    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
-    out = Path(out)
-    check_split_protocol(data, split)
-    _prepare_run(out, resume)
-    L.seed_everything(config.seed, workers=True, verbose=False)
-    datamodule = StereoDataModule(data, config)
-    module = CalibrationModule(config.to_dict())
-    module.model.codec.fit(*label_targets(datamodule.train_set))
-    config.save(out / "config.yaml")
-    if config.arch == "average":
-        return _fit_average(module, datamodule, out)
-
-    on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
-    best = ModelCheckpoint(
-        dirpath=out, filename="best", monitor=MONITOR, mode="min", save_last=True, enable_version_counter=False
-    )
-    trainer = L.Trainer(
-        max_epochs=config.max_epochs,
-        accelerator=accelerator,
-        devices=devices,
-        strategy=strategy,
-        num_nodes=num_nodes,
-        deterministic=True if on_cpu else "warn",
-        default_root_dir=out,
-        logger=[CSVLogger(out, name="logs"), TensorBoardLogger(out, name="tensorboard")],
-        callbacks=[best, EarlyStopping(MONITOR, patience=config.patience, mode="min")],
-        enable_progress_bar=progress,
-        enable_model_summary=progress,
-        log_every_n_steps=min(50, datamodule.steps_per_epoch()),
-    )
-    trainer.fit(module, datamodule=datamodule, ckpt_path=str(out / "last.ckpt") if resume else None)
-    summary: dict[str, Any] = {
-        "best": str(out / "best.ckpt"),
-        "epochs": trainer.current_epoch,
-        "global_step": trainer.global_step,
-    }
-    if not trainer.is_global_zero:
-        return summary
-
-    loaded = load_checkpoint(out / "best.ckpt")
-    val_loader = datamodule.val_dataloader()
-    before = validation_error(loaded.model, val_loader)
-    summary.update(
-        val_error=before,
-        bn_recomputed=False,
-        val_error_mean_predictor=mean_predictor_error(loaded.codec, *label_targets(datamodule.val_set)),
-    )
-    if config.recompute_bn:
-        used = recompute_batchnorm(loaded.model, datamodule.bn_dataloader(), config.bn_batches)
-        after = validation_error(loaded.model, val_loader) if used else before
-        summary.update(val_error_bn=after)
-        if used and after < before:
-            update_weights(
-                out / "best.ckpt",
-                loaded.model,
-                bn_recomputed=True,
-                bn_batches=used,
-                val_error_before_bn=before,
-                val_error=after,
-            )
-            summary.update(val_error=after, bn_recomputed=True)
-    plot_curves(out)
-    return summary
-
-
-def _fit_average(module, datamodule, out: Path) -> dict[str, Any]:
-    """The Average-FoV comparison: no optimisation, the training-set mean of every output, saved in the same
-    checkpoint format (best.ckpt = last.ckpt) so evaluate, predict and export treat it like any model."""
-    import torch
-
-    from stereocalib.models.config import CHECKPOINT_PREFIX as PREFIX
-    from stereocalib.training.checkpoint import load_checkpoint
-    from stereocalib.training.loaders import label_targets
-    from stereocalib.training.module import validation_error
-
-    module.model.fit_average(*label_targets(datamodule.train_set))
-    ckpt = {
-        "state_dict": {PREFIX + k: v for k, v in module.model.state_dict().items()},
-        "hyper_parameters": {"config": module.config.to_dict()},
-        "epoch": 0,
-        "global_step": 0,
-        "stereocalib": {"average": "training-set mean, no optimisation"},
-    }
-    for name in CHECKPOINTS:
-        with atomic_open(out / name, "wb") as fh:
-            torch.save(ckpt, fh)
-    error = validation_error(load_checkpoint(out / "best.ckpt").model, datamodule.val_dataloader())
-    return {
-        "best": str(out / "best.ckpt"),
-        "epochs": 0,
-        "global_step": 0,
-        "val_error": error,
-        "val_error_mean_predictor": error,
-        "bn_recomputed": False,
-    }
-
-
 def run(args) -> int:
     from stereocalib.cli.generate import parse_size
     from stereocalib.training.config import TrainConfig
+    from stereocalib.training.trainer import train
 
     out = Path(args.out)
     if args.config is None:

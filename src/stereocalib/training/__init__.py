@@ -1,7 +1,8 @@
-"""Training library: config, data preparation, the Lightning module, checkpoints and curves.
+"""Layer 6: training (docs/design.md section 2): config, data loaders, the Lightning module, checkpoints, curves.
 
-Entry points: :func:`stereocalib.cli.train.train` (what ``stereocalib train`` runs) and
-:func:`stereocalib.training.checkpoint.load_checkpoint` (a trained network for prediction and evaluation).
+Entry points: :func:`stereocalib.training.trainer.train` (what ``stereocalib train`` runs),
+:func:`stereocalib.training.checkpoint.load_checkpoint` (a run's network with its training config) and
+:func:`stereocalib.training.shipping.ship` (a checkpoint -> the shipped-model folder).
 """
 
 from stereocalib.training.checkpoint import LoadedModel, load_checkpoint
