@@ -25,7 +25,6 @@ from stereocalib.evaluation.refined import (
     NOT_ESTIMATED,
     evaluate_geometric,
     evaluate_refined,
-    ground_disparity,
     network_prior,
     pose_fallback,
 )
@@ -70,8 +69,9 @@ def test_ground_disparity_matches_projection_of_ground_points():
     )
     X, Y = np.array([5.0, 12.0, 30.0]), np.array([-2.0, 0.5, 3.0])
     u, v, d = rig.vehicle_to_pixel(X, Y, np.zeros(3))
-    assert [ground_disparity(rig, a, b) for a, b in zip(u, v)] == pytest.approx(d, rel=1e-9)
-    assert math.isnan(ground_disparity(rig, 80.0, 0.0))  # above the horizon
+    assert [rig.ground_disparity(a, b) for a, b in zip(u, v)] == pytest.approx(d, rel=1e-9)
+    assert rig.ground_disparity(np.asarray(u), np.asarray(v)) == pytest.approx(d, rel=1e-9)  # vectorised
+    assert math.isnan(rig.ground_disparity(80.0, 0.0))  # above the horizon
 
 
 @pytest.mark.parametrize("synth_right", [False, True])

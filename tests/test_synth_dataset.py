@@ -103,7 +103,7 @@ def test_disparity_encoding_round_trip(tmp_path):
     assert p[1, 0] == p[1, 1] == ds.SATURATED == 65535  # beyond the uint16 range: clipped, marked saturated
     back = ds.decode_disparity(p)
     valid = np.isfinite(d) & (d > 0) & (d <= ds.DISPARITY_MAX)
-    np.testing.assert_array_equal(back[~valid], 0)  # invalid and saturated read back as invalid
+    assert np.isnan(back[~valid]).all()  # invalid and saturated read back as invalid (NaN)
     assert np.abs(back[valid] - d[valid]).max() <= 1 / 512 + 1e-6
     assert ds.decode_disparity(ds.encode_disparity(np.float32([ds.DISPARITY_MAX]))) == np.float32(ds.DISPARITY_MAX)
     # Exact on the 1/256 grid, and exact through a PNG file.

@@ -142,6 +142,20 @@ class StereoRig:
             inv = np.where(x > 0, 1.0 / np.where(x > 0, x, 1.0), np.nan)
         return self.u0 - self.fx * y * inv, self.v0 - self.fy * z * inv, self.fx * self.baseline * inv
 
+    def ground_disparity(self, u, v):
+        """Disparity (px) at pixels (u, v) of the ground plane Z = 0 seen by the rig; NaN above the horizon.
+
+        The ray x_cam (1, -(u - u0) / fx, -(v - v0) / fy) meets the ground where tz + x_cam (R[2] . ray) = 0, so
+        x_cam = -tz / (R[2] . ray) and d = fx baseline / x_cam. Arrays broadcast; a scalar in gives a float.
+        """
+        u, v = np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64)
+        r = self.rotation()[2]
+        along = r[0] - r[1] * (u - self.u0) / self.fx - r[2] * (v - self.v0) / self.fy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            depth = np.where(along != 0, -self.tz / np.where(along != 0, along, 1.0), np.nan)
+            out = np.where(depth > 0, self.fx * self.baseline / np.where(depth > 0, depth, 1.0), np.nan)
+        return float(out) if out.ndim == 0 else out
+
     def hfov(self, width: float) -> float:
         """Horizontal field of view 2 atan(W / 2 fx), radians (see :func:`hfov`)."""
         return hfov(self.fx, width)

@@ -92,6 +92,21 @@ def check_pair(left: np.ndarray, right: np.ndarray, what: str = "left and right 
         raise StereocalibError(f"{what}: image of {w}x{h} px is too small (need at least {MIN_SIDE} px a side)")
 
 
+#: Sub-pixel steps per pixel of 16-bit disparity PNGs (KITTI, Cityscapes and our synthetic datasets alike).
+DISPARITY_STEPS = 256.0
+
+
+def decode_disparity(p: np.ndarray, offset: float) -> np.ndarray:
+    """16-bit disparity PNG values -> disparity in px (float32): d = (p - offset) / 256, NaN where p = 0.
+
+    ``offset`` is 0 for KITTI and 1 for the Cityscapes encoding (Cityscapes, Tsinghua-Daimler, our datasets).
+    """
+    p = np.asarray(p).astype(np.float32)
+    return np.where(p > 0, (p - np.float32(offset)) / np.float32(DISPARITY_STEPS), np.float32(np.nan)).astype(
+        np.float32
+    )
+
+
 def resize(image, size: tuple[int, int]):
     """A torch image (..., C, H, W) -> (..., C, size[1], size[0]) (bilinear, antialiased); uint8 stays uint8."""
     import torch.nn.functional as F

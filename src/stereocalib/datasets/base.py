@@ -24,7 +24,7 @@ from PIL import Image, UnidentifiedImageError
 from torch.utils.data import Dataset
 
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.images import read_rgb
+from stereocalib.core.images import decode_disparity, read_rgb
 from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
 
@@ -73,8 +73,7 @@ def read_disparity_png(path: Path, offset: float) -> np.ndarray:
         raise StereocalibError(f"{path}: cannot read the disparity PNG ({e}); re-extract the file") from None
     if mode not in ("I;16", "I;16B", "I;16L", "I") or p.ndim != 2:
         raise StereocalibError(f"{path}: expected a single-channel 16-bit disparity PNG, got mode {mode}")
-    p = p.astype(np.float32)
-    return np.where(p > 0, (p - offset) / 256.0, np.nan).astype(np.float32)
+    return decode_disparity(p, offset)
 
 
 def index_files(folder: Path, suffix: str, prefix: str = "") -> dict[str, Path]:
@@ -117,12 +116,10 @@ def reference_pixel(rig: StereoRig, disparity: np.ndarray | None) -> tuple[float
     if not valid.any():
         return NAN, NAN, NAN
     if all(math.isfinite(x) for x in (rig.fx, rig.fy, rig.u0, rig.v0, rig.baseline, rig.tz, rig.pitch)):
-        # Height of each pixel's point: Z = tz + x_cam * (R[2] . (1, y_cam / x_cam, z_cam / x_cam)).
-        r = rig.rotation()[2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cam = rig.fx * rig.baseline / disparity
-            z = rig.tz + x_cam * (r[0] - r[1] * (u - rig.u0) / rig.fx + r[2] * (rig.v0 - v) / rig.fy)
-        ground = valid & (np.abs(z) < GROUND_TOLERANCE)
+        # Height of each pixel's point in the vehicle frame (NaN where the disparity is invalid).
+        z = rig.pixel_to_vehicle(*np.broadcast_arrays(u, v), disparity)[2]
+        with np.errstate(invalid="ignore"):
+            ground = valid & (np.abs(z) < GROUND_TOLERANCE)
         if ground.any():
             valid = ground
     distance = np.where(valid, (u - (w - 1) / 2.0) ** 2 + (v - 0.75 * (h - 1)) ** 2, np.inf)

@@ -66,18 +66,6 @@ POSE: tuple[str, ...] = ("pitch", "roll", "tz")
 PriorFn = Callable[[dict[str, Any], Any, Any], tuple[StereoRig, dict[str, float], float | None]]
 
 
-def ground_disparity(rig: StereoRig, u: float, v: float) -> float:
-    """Disparity (px) at pixel (u, v) of the ground plane Z = 0 seen by ``rig``; NaN above the horizon.
-
-    The ray x_cam * (1, -(u - u0)/fx, -(v - v0)/fy) meets the ground where n . p + tz = 0, n = R^T e_z the up
-    direction in camera coordinates (docs/design.md section 1), so x_cam = -tz / (n . r) and d = fx * baseline / x_cam.
-    """
-    ray = np.array([1.0, -(u - rig.u0) / rig.fx, -(v - rig.v0) / rig.fy])
-    along = float(rig.rotation()[2] @ ray)
-    depth = -rig.tz / along if along != 0 else math.nan
-    return rig.fx * rig.baseline / depth if depth > 0 else math.nan
-
-
 def synth_right_view(sample: dict[str, Any]):
     """The sample's right view synthesised from its left image and ground-truth disparity (same layout)."""
     if sample.get("disparity") is None:
@@ -161,7 +149,7 @@ def evaluate_pair(sample: dict[str, Any], method: str, prior_of: PriorFn, synth_
     disparity, source = float(result.diagnostics.get("disparity", math.nan)), "sgbm"
     if has_ref and not math.isfinite(disparity):
         if network_disparity is None:
-            disparity, source = ground_disparity(rig, u_ref, v_ref), "ground-plane"
+            disparity, source = rig.ground_disparity(u_ref, v_ref), "ground-plane"
         else:
             disparity, source = network_disparity, "network"
     point = rig.pixel_to_vehicle(u_ref, v_ref, disparity) if math.isfinite(disparity) else (math.nan,) * 3

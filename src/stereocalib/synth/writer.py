@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes, atomic_write_text
+from stereocalib.core import images
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import RIG_FIELDS
 from stereocalib.errors import StereocalibError
@@ -59,7 +60,7 @@ ID_DIGITS = 6
 #: The top code SATURATED marks "at least DISPARITY_MAX + 1/256 px": such a pixel (the uint16 range clipped it)
 #: holds a lower bound, not a value, and reads back as invalid. The ``cvgl`` preset's huge offsets (|baseline| up
 #: to 168 m) saturate most of its map; its labels (labels.csv, camera JSON) are exact regardless.
-DISPARITY_SCALE = 256.0
+DISPARITY_SCALE = images.DISPARITY_STEPS
 SATURATED = 65535
 DISPARITY_MAX = (SATURATED - 2) / DISPARITY_SCALE
 PNG_COMPRESS_LEVEL = 6
@@ -96,10 +97,9 @@ def encode_disparity(disparity: np.ndarray) -> np.ndarray:
 
 
 def decode_disparity(p: np.ndarray) -> np.ndarray:
-    """uint16 Cityscapes PNG values -> disparity [px] float32, 0 where invalid (p = 0) or saturated."""
-    p = np.asarray(p).astype(np.float32)
-    valid = (p > 0) & (p < SATURATED)
-    return np.where(valid, (p - 1) / np.float32(DISPARITY_SCALE), np.float32(0)).astype(np.float32)
+    """uint16 Cityscapes PNG values -> disparity [px] float32, NaN where invalid (p = 0) or saturated (p = 65535)."""
+    p = np.asarray(p)
+    return np.where(p >= SATURATED, np.float32(np.nan), images.decode_disparity(p, offset=1)).astype(np.float32)
 
 
 def png_bytes(array: np.ndarray) -> bytes:
