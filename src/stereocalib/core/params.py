@@ -17,6 +17,12 @@ ALL_PARAMS: tuple[str, ...] = PAPER_PARAMS + ("yaw", "roll")
 POINT: tuple[str, ...] = ("X", "Y", "Z")
 OUTPUTS: tuple[str, ...] = ALL_PARAMS + POINT
 
+#: The left camera's intrinsics (px); with the baseline, what a rectified pair's geometry needs given.
+INTRINSICS: tuple[str, ...] = ("fx", "fy", "u0", "v0")
+STEREO: tuple[str, ...] = INTRINSICS + ("baseline",)
+#: What a ground-plane fit observes: pitch, roll (rad) and the camera height tz (m).
+GROUND_POSE: tuple[str, ...] = ("pitch", "roll", "tz")
+
 ANGLES: frozenset[str] = frozenset({"pitch", "yaw", "roll"})
 
 UNITS: dict[str, str] = {

@@ -43,7 +43,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.params import OUTPUTS, POINT, RIG_FIELDS
+from stereocalib.core.params import GROUND_POSE, OUTPUTS, POINT, RIG_FIELDS, STEREO
 from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.errors import StereocalibError
 from stereocalib.evaluation.metrics import evaluate_predictions
@@ -54,11 +54,11 @@ from stereocalib.synth.writer import read_labels
 
 METHODS: tuple[str, ...] = ("geometric", "hybrid")
 #: Per method: the outputs whose truth it is given as input, and those it does not estimate.
-GIVEN: dict[str, tuple[str, ...]] = {"geometric": ("fx", "fy", "u0", "v0", "baseline"), "hybrid": ()}
+GIVEN: dict[str, tuple[str, ...]] = {"geometric": STEREO, "hybrid": ()}
 NOT_ESTIMATED: dict[str, tuple[str, ...]] = {"geometric": ("tx", "ty", "yaw", "X", "Y"), "hybrid": ()}
 #: The per-parameter blocks of metrics.json that are None for outputs a method did not estimate.
 PER_PARAM_BLOCKS: tuple[str, ...] = ("n_valid", "nmae", "nmae_paper", "mae", "median_ae")
-POSE: tuple[str, ...] = ("pitch", "roll", "tz")
+POSE: tuple[str, ...] = GROUND_POSE
 
 #: A method's knowledge of one pair before geometry: (sample, left, right) -> (prior rig, its 1-sigma per rig field
 #: (a missing one is uninformative), the disparity at the reference pixel to use where SGBM has none, or None for

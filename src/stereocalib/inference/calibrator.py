@@ -37,7 +37,7 @@ from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.images import as_rgb, check_pair, resize
-from stereocalib.core.params import POINT, RIG_FIELDS
+from stereocalib.core.params import GROUND_POSE, POINT, RIG_FIELDS
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
 from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
@@ -92,7 +92,7 @@ def refined(left: np.ndarray, right: np.ndarray, estimate: Calibration) -> Calib
         "reason": ground.get("reason"),
         "inlier_ratio": ground.get("inlier_ratio"),
         "residual_m": ground.get("residual_m"),
-        "ground": {k: ground.get(k) for k in ("pitch", "roll", "tz")},
+        "ground": {k: ground.get(k) for k in GROUND_POSE},
     }
     return estimate.replace(
         rig=result.rig,

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import INTRINSICS
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, parse_numbers, read_text
 
@@ -82,7 +83,7 @@ def dumps(rig: StereoRig, width: int | None = None, height: int | None = None) -
     width, height = image_size(rig, width, height)
     if width is None or height is None:
         raise StereocalibError("writing COLMAP cameras.txt needs the image size: pass width and height")
-    missing = [k for k in ("fx", "fy", "u0", "v0") if not math.isfinite(getattr(rig, k))]
+    missing = [k for k in INTRINSICS if not math.isfinite(getattr(rig, k))]
     if missing:
         raise StereocalibError(f"cannot write COLMAP cameras.txt: unknown {', '.join(missing)}")
     params = (rig.fx, rig.fy, rig.u0 + PIXEL_CENTRE_OFFSET, rig.v0 + PIXEL_CENTRE_OFFSET)

@@ -30,6 +30,7 @@ import numpy as np
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import STEREO
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, parse_numbers, read_text
 
@@ -110,7 +111,7 @@ def read(path: str | os.PathLike, cameras: tuple[int, int] | None = None) -> Ste
 
 def projections(rig: StereoRig) -> tuple[np.ndarray, np.ndarray]:
     """The rectified 3x4 projections (P_left, P_right) of ``rig`` as KITTI writes them (see module doc)."""
-    missing = [k for k in ("fx", "fy", "u0", "v0", "baseline") if not math.isfinite(getattr(rig, k))]
+    missing = [k for k in STEREO if not math.isfinite(getattr(rig, k))]
     if missing:
         raise StereocalibError(f"cannot write a KITTI calib file: unknown {', '.join(missing)}")
     offsets = rig.extra.get("kitti_offset_m", {})

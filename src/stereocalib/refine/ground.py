@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.params import GROUND_POSE
 
 #: Model error added (in quadrature) to the fit's statistical sigma: roads are not exact planes.
 MODEL_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radians(0.2), "tz": 0.02}
@@ -211,7 +212,7 @@ def fit_ground(
         axis=-1,
     )
     stat = np.sqrt(np.diag(J @ cov_k @ J.T))
-    sigma = {name: float(math.hypot(s, MODEL_SIGMA[name])) for name, s in zip(("pitch", "roll", "tz"), stat)}
+    sigma = {name: float(math.hypot(s, MODEL_SIGMA[name])) for name, s in zip(GROUND_POSE, stat)}
 
     if normal @ up0 < cos_tilt or not 0 < height <= max_height:
         return _fallback(

@@ -21,14 +21,14 @@ import numpy as np
 
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.fusion import fuse
-from stereocalib.core.params import RIG_FIELDS
+from stereocalib.core.params import GROUND_POSE, RIG_FIELDS, STEREO
 from stereocalib.errors import StereocalibError
 from stereocalib.refine.essential import estimate_relative_pose
 from stereocalib.refine.ground import fit_ground
 from stereocalib.refine.stereo import as_uint8, compute_disparity, max_disparity_from_rig
 
-GROUND_PARAMS: tuple[str, ...] = ("pitch", "roll", "tz")
-NEEDED: tuple[str, ...] = ("fx", "fy", "u0", "v0", "baseline")
+GROUND_PARAMS: tuple[str, ...] = GROUND_POSE
+NEEDED: tuple[str, ...] = STEREO
 
 
 @dataclass
