@@ -45,11 +45,36 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except StereocalibError as e:
-        print(f"stereocalib {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return fail(args.command, str(e))
+    except BrokenPipeError:  # stdout closed early (`... | head`): nothing more to say, and nowhere to say it
+        sys.stderr.close()
+        return 141
+    except OSError as e:  # the environment refused (unwritable --out, full disk, read-only filesystem, ...)
+        return fail(args.command, os_error_message(e))
     except KeyboardInterrupt:
         print(f"stereocalib {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def os_error_message(e: OSError) -> str:
+    """One line for an operating-system error: the path, what went wrong, and what to do."""
+    where = e.filename if e.filename is not None else "a file"
+    reason = e.strerror or type(e).__name__
+    hint = {
+        "PermissionError": "choose a folder you can write to",
+        "FileExistsError": "remove it or choose another path",
+        "NotADirectoryError": "a parent of that path is a file, not a folder; choose another path",
+        "IsADirectoryError": "that path is a folder; give a file name",
+        "FileNotFoundError": "check the path",
+    }.get(type(e).__name__, "check the path and the disk")
+    return f"{where}: {reason}; {hint}"
+
+
+def fail(command: str, message: str) -> int:
+    """Print the one-line error of a user error and return its exit code, 2."""
+    line = " ".join(message.split())  # one line, whatever the message held
+    print(f"stereocalib {command}: error: {line}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

@@ -51,7 +51,7 @@ class ModelConfig:
                 raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
         if len(self.input_size) != 2 or min(self.input_size) < 16:
             raise StereocalibError(f"config input_size: expected [W, H] >= 16 px, got {list(self.input_size)}")
-        if not self.min_disparity > 0:
+        if not (self.min_disparity > 0 and self.min_disparity < float("inf")):
             raise StereocalibError("config min_disparity must be > 0")
 
     @property

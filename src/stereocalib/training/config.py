@@ -7,6 +7,7 @@ sn-cpl-a`` works from any folder; a path to a YAML file of one's own works too.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, fields
 from importlib import resources
 from os import PathLike
@@ -20,6 +21,8 @@ from stereocalib.errors import StereocalibError
 from stereocalib.models.config import OUTPUT_SETS, ModelConfig
 
 LR_SCHEDULES = ("constant", "onecycle", "cosine")
+#: Most epochs a run may ask for (a guard against a typo that would train for ever).
+MAX_EPOCHS = 10_000
 
 
 def builtin_configs() -> Path:
@@ -97,8 +100,18 @@ class TrainConfig:
         for name in ("points", "batch_size", "max_epochs", "bn_batches"):
             if int(getattr(self, name)) < 1:
                 raise StereocalibError(f"config {name}: must be a positive integer, got {getattr(self, name)}")
+        for name in ("patience", "num_workers", "seed"):
+            if int(getattr(self, name)) < 0:
+                raise StereocalibError(f"config {name}: must be >= 0, got {getattr(self, name)}")
+        for name in ("lr", "weight_decay", "min_disparity"):
+            if not math.isfinite(float(getattr(self, name))):
+                raise StereocalibError(f"config {name}: must be a finite number, got {getattr(self, name)}")
         if not self.lr > 0:
-            raise StereocalibError("config lr must be > 0")
+            raise StereocalibError(f"config lr: must be > 0, got {self.lr}")
+        if self.weight_decay < 0:
+            raise StereocalibError(f"config weight_decay: must be >= 0, got {self.weight_decay}")
+        if self.max_epochs > MAX_EPOCHS:
+            raise StereocalibError(f"config max_epochs: {self.max_epochs} is more than the limit {MAX_EPOCHS}")
 
     @property
     def output_names(self) -> tuple[str, ...]:

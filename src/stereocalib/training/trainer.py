@@ -32,6 +32,27 @@ def _prepare_run(out: Path, resume: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
+def check_devices(accelerator: str) -> None:
+    """A GPU accelerator asked for on a machine without one is a user error, before anything is written."""
+    import torch
+
+    if accelerator in ("gpu", "cuda") and not torch.cuda.is_available():
+        raise StereocalibError(
+            f"--accelerator {accelerator}: no CUDA GPU is visible here; use --accelerator cpu or auto"
+        )
+
+
+def make_trainer(**options):
+    """A Lightning Trainer; options Lightning rejects (an unknown strategy, a bad device list) are one-line errors."""
+    import lightning as L
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    try:
+        return L.Trainer(**options)
+    except (MisconfigurationException, ValueError, TypeError) as e:
+        raise StereocalibError(f"trainer options rejected: {' '.join(str(e).split())}") from None
+
+
 def train(
     config,
     data: str | os.PathLike,
@@ -72,6 +93,15 @@ def train(
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
     out = Path(out)
     check_split_protocol(data, split)
+    check_devices(accelerator)
+    devices_options = {"accelerator": accelerator, "devices": devices, "strategy": strategy, "num_nodes": num_nodes}
+    make_trainer(
+        **devices_options,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )  # fmt: skip  (rejects bad options before anything is written)
     _prepare_run(out, resume)
     L.seed_everything(config.seed, workers=True, verbose=False)
     datamodule = StereoDataModule(data, config)
@@ -85,7 +115,7 @@ def train(
     best = ModelCheckpoint(
         dirpath=out, filename="best", monitor=MONITOR, mode="min", save_last=True, enable_version_counter=False
     )
-    trainer = L.Trainer(
+    trainer = make_trainer(
         max_epochs=config.max_epochs,
         accelerator=accelerator,
         devices=devices,
