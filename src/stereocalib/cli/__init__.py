@@ -18,8 +18,15 @@ from stereocalib.errors import StereocalibError
 SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with the project's error style: one line on stderr naming the command, exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="stereocalib",
         description="Targetless stereo rig calibration from the images alone.",
     )

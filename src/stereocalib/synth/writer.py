@@ -55,6 +55,11 @@ from stereocalib.synth.splits import BLOCK, SHARES, SPLITS, assign_splits, check
 FORMAT = "stereocalib-synthetic"
 FORMAT_VERSION = 1
 ID_DIGITS = 6
+#: Resource limits of one dataset: pairs (the id width) and the image side in px (tests render tiny datasets;
+#: calibrating a pair needs at least :data:`stereocalib.core.images.MIN_SIDE` px a side).
+MAX_PAIRS = 10**ID_DIGITS
+MIN_SIDE = 8
+MAX_SIDE = 4096
 #: Disparity PNG: p = round(DISPARITY_SCALE * d) + 1 for valid d > 0, clipped to [1, SATURATED]; 0 = invalid.
 #: Valid disparities below 1/512 px (a point over 512 fx * baseline metres away) read back as 0, i.e. invalid.
 #: The top code SATURATED marks "at least DISPARITY_MAX + 1/256 px": such a pixel (the uint16 range clipped it)
@@ -184,9 +189,26 @@ def _write_pair(root: Path, row: dict[str, Any], sample) -> None:
     atomic_write_text(paths["camera"], cityscapes.dumps(rig))
 
 
+#: The last 12 bytes of every complete PNG file: the IEND chunk (length 0, type, CRC).
+PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+
+
+def png_complete(path: Path) -> bool:
+    """Whether ``path`` is a PNG that ends with its IEND chunk (a truncated or foreign file does not)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+            fh.seek(-len(PNG_END), os.SEEK_END)
+            return head == b"\x89PNG\r\n\x1a\n" and fh.read() == PNG_END
+    except OSError:
+        return False
+
+
 def _finished(root: Path, index: int) -> bool:
-    """Whether pair ``index`` has all four files (the camera JSON, written last, implies the others)."""
-    return all(p.exists() for p in pair_paths(root, pair_id(index)).values())
+    """Whether pair ``index`` is complete: its camera JSON (written last) and three whole PNGs. A pair whose PNG was
+    truncated (a disk problem, a copy cut short) counts as unfinished, so a resumed run renders it again."""
+    paths = pair_paths(root, pair_id(index))
+    return paths["camera"].exists() and all(png_complete(paths[k]) for k in ("left", "right", "disparity"))
 
 
 def _row_from_camera(path: Path) -> dict[str, Any]:
@@ -229,8 +251,25 @@ def _render_chunk(
     return rows
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int) -> None:
+    """A render worker: one torch thread, and it dies with the process that started it (a ``kill -9`` of
+    ``generate`` must not leave workers that hold the dataset's lock and keep rendering)."""
     torch.set_num_threads(1)
+    die_with_parent(parent)
+
+
+def die_with_parent(parent: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG); elsewhere a no-op."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
 
 
 def _run_chunks(
@@ -248,7 +287,8 @@ def _run_chunks(
             torch.set_num_threads(threads)
         return
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method), initializer=_init_worker) as pool:
+    context = multiprocessing.get_context(method)
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(job, chunk) for chunk in chunks]
         try:
             for future in as_completed(futures):
@@ -317,7 +357,7 @@ def writer_lock(root: str | os.PathLike) -> Iterator[None]:
     except ImportError:  # Windows: one writer per folder is then up to the user
         yield
         return
-    root = Path(root)
+    root = Path(root).resolve()  # one lock per real folder, whatever symlinked path names it
     root.parent.mkdir(parents=True, exist_ok=True)
     with open(root.parent / f".{root.name}.lock", "a") as fh:
         try:
@@ -387,6 +427,15 @@ def write_dataset(
     ):
         if int(value) < 1:
             raise StereocalibError(f"{name} must be a positive integer, got {value}")
+    if int(pairs) > MAX_PAIRS:
+        raise StereocalibError(f"pairs {pairs}: at most {MAX_PAIRS:,} pairs per dataset (ids have {ID_DIGITS} digits)")
+    if min(size) < MIN_SIDE or max(size) > MAX_SIDE:
+        raise StereocalibError(
+            f"size {size[0]}x{size[1]}: each side must be {MIN_SIDE} to {MAX_SIDE} px (calibrating a pair needs at "
+            f"least {images.MIN_SIDE} px a side)"
+        )
+    if int(antialias) > 4:
+        raise StereocalibError(f"antialias {antialias}: at most 4 samples per axis")
     root = Path(root)
     meta: dict[str, Any] = {
         "format": FORMAT,
@@ -482,6 +531,12 @@ def resplit_dataset(
     start = time.perf_counter()
     labels = read_labels(source)
     indices = [int(i) for i in labels["id"]]
+    broken = [i for i in indices if not _finished(source, i)]
+    if broken:  # check everything before linking anything: no partial copy of a damaged source
+        raise StereocalibError(
+            f"{source}: {len(broken)} pair(s) missing or truncated (first: {pair_id(broken[0])}); rerun "
+            f"`stereocalib generate` with the source's options on {source} to repair it"
+        )
     config_of = get_preset(old["preset"]).config_of
     splits = assign_splits(split, int(old["seed"]), indices, [config_of(int(e)) for e in labels["episode"]])
     rows, done = {}, 0

@@ -23,6 +23,9 @@ def _prepare_run(out: Path, resume: bool) -> None:
     if resume:
         if not (out / "last.ckpt").is_file():
             raise StereocalibError(f"{out / 'last.ckpt'}: nothing to resume; train without --resume first")
+        from stereocalib.models.config import read_checkpoint
+
+        read_checkpoint(out / "last.ckpt")  # a truncated or foreign file is a one-line error, not Lightning's traceback
         return
     existing = [name for name in CHECKPOINTS if (out / name).exists()]
     if existing:
