@@ -37,7 +37,16 @@ def _grid(n: int) -> tuple[plt.Figure, np.ndarray]:
 
 def _panels(y_true: Mapping[str, np.ndarray], y_pred: Mapping[str, np.ndarray]):
     """A grid with one panel per parameter known in both; rows (axis, name, truth, prediction, display unit)."""
-    names = [n for n in y_true if n in y_pred and np.isfinite(np.asarray(y_true[n], float)).any()]
+
+    def known(values) -> bool:
+        return bool(np.isfinite(np.asarray(values, float)).any())
+
+    names = [n for n in y_true if n in y_pred and known(y_true[n]) and known(y_pred[n])]
+    if not names:  # e.g. a model that predicts NaN: an empty figure that says so, not a crash
+        fig, axes = _grid(1)
+        axes[0].text(0.5, 0.5, "no finite predictions", ha="center", va="center")
+        axes[0].axis("off")
+        return fig, []
     fig, axes = _grid(len(names))
     rows = []
     for ax, name in zip(axes, names):

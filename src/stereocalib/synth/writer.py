@@ -519,6 +519,14 @@ def resplit_dataset(
     if not old.get("complete"):
         raise StereocalibError(f"{source}: unfinished dataset; finish it with `stereocalib generate` first")
     check_protocol(split)
+    labels = read_labels(source)
+    indices = [int(i) for i in labels["id"]]
+    broken = [i for i in indices if not _finished(source, i)]
+    if broken:  # check everything before linking anything: no partial copy of a damaged source
+        raise StereocalibError(
+            f"{source}: {len(broken)} pair(s) missing or truncated (first: {pair_id(broken[0])}); rerun "
+            f"`stereocalib generate` with the source's options on {source} to repair it"
+        )
     meta = {**{k: v for k, v in old.items() if k != "timings"}, "complete": False}
     meta["split"] = {"protocol": split, "block": BLOCK, "shares": dict(zip(SPLITS, SHARES))}
     _check_folder(root, meta)
@@ -529,14 +537,6 @@ def resplit_dataset(
     _remove_stale_temporaries(root)
     atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
     start = time.perf_counter()
-    labels = read_labels(source)
-    indices = [int(i) for i in labels["id"]]
-    broken = [i for i in indices if not _finished(source, i)]
-    if broken:  # check everything before linking anything: no partial copy of a damaged source
-        raise StereocalibError(
-            f"{source}: {len(broken)} pair(s) missing or truncated (first: {pair_id(broken[0])}); rerun "
-            f"`stereocalib generate` with the source's options on {source} to repair it"
-        )
     config_of = get_preset(old["preset"]).config_of
     splits = assign_splits(split, int(old["seed"]), indices, [config_of(int(e)) for e in labels["episode"]])
     rows, done = {}, 0
