@@ -256,3 +256,46 @@ def snapshot_bytes(root: Path) -> dict[str, bytes]:
     """Every file of a dataset folder but meta.json (which records timings) by relative path -> bytes."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
             if p.is_file() and p.name != "meta.json"}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def train_data(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("train") / "d"
+    write_dataset(root, "driving", 64, seed=3, size=(64, 32), split="frames", antialias=1, progress=False)
+    return root
+
+
+def _train_cmd(data: Path, out: Path) -> list[str]:
+    return [sys.executable, "-m", "stereocalib", "train", "--config", "sn-cpl-a", "--data", str(data),
+            "--out", str(out), "--max-epochs", "3", "--batch-size", "8", "--input-size", "64x32", "--quiet"]  # fmt: skip
+
+
+def _weights(path: Path) -> dict:
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+
+
+@pytest.mark.parametrize("kill_after_checkpoints", [0, 1, 2])
+def test_killed_training_resumes_bit_identically(train_data, tmp_path, kill_after_checkpoints):
+    """kill -9 before the first last.ckpt (0), or right after the 1st or 2nd one; `--resume` then finishes the run
+    with exactly the weights of an uninterrupted run (data order, augmentation and dropout are seeded per epoch)."""
+    whole = tmp_path / "whole"
+    subprocess.run(_train_cmd(train_data, whole), check=True, capture_output=True, timeout=600)
+    run = tmp_path / "killed"
+    proc = subprocess.Popen(_train_cmd(train_data, run), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last, seen, stamp = run / "last.ckpt", 0, None
+    while proc.poll() is None:
+        if kill_after_checkpoints == 0 and (run / "config.yaml").exists():
+            break
+        if last.exists() and last.stat().st_mtime_ns != stamp:
+            stamp, seen = last.stat().st_mtime_ns, seen + 1
+            if seen >= kill_after_checkpoints:
+                break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    subprocess.run(_train_cmd(train_data, run) + ["--resume"], check=True, capture_output=True, timeout=600)
+    a, b = _weights(whole / "last.ckpt"), _weights(run / "last.ckpt")
+    assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)

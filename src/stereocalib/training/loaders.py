@@ -11,7 +11,7 @@ from pathlib import Path
 
 import lightning as L
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import OUTPUTS, RIG_FIELDS
@@ -63,6 +63,50 @@ def check_split_protocol(root: str | os.PathLike, protocol: str | None) -> str:
     return actual
 
 
+def seed_of(*parts: int) -> int:
+    """A 63-bit seed from integers (seed, epoch, index, ...): SplitMix64 mixing, so neighbours do not correlate."""
+    x = 0x9E3779B97F4A7C15
+    for part in parts:
+        x = (x ^ (int(part) & 0xFFFFFFFFFFFFFFFF)) * 0xBF58476D1CE4E5B9 & 0xFFFFFFFFFFFFFFFF
+        x = (x ^ (x >> 31)) * 0x94D049BB133111EB & 0xFFFFFFFFFFFFFFFF
+    return x & 0x7FFFFFFFFFFFFFFF
+
+
+class EpochSampler(Sampler):
+    """The training order: a permutation drawn from (seed, epoch) alone, so a resumed run sees the same order as
+    an uninterrupted one (Lightning calls :meth:`set_epoch` at the start of every epoch). It yields *virtual*
+    indices epoch * n + i, which :class:`EpochSeeded` maps back, seeding each sample's augmentation from them."""
+
+    def __init__(self, n: int, seed: int) -> None:
+        self.n, self.seed, self.epoch = int(n), int(seed), 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        order = torch.randperm(self.n, generator=torch.Generator().manual_seed(seed_of(self.seed, self.epoch)))
+        return iter((self.epoch * self.n + order).tolist())
+
+
+class EpochSeeded(Dataset):
+    """A dataset whose transform draws from a generator seeded by (seed, epoch, index): the augmentation of every
+    sample in every epoch is fixed by the run's seed, whatever the workers, the batch size or a resume."""
+
+    def __init__(self, base, transform, seed: int) -> None:
+        self.base, self.transform, self.seed = base, transform, int(seed)
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, virtual: int):
+        epoch, index = divmod(int(virtual), len(self.base))
+        generator = torch.Generator().manual_seed(seed_of(self.seed, epoch, index))
+        return self.transform(self.base[index], generator)
+
+
 class StereoDataModule(L.LightningDataModule):
     """Train and validation loaders of a dataset folder (the test split is never touched here)."""
 
@@ -71,13 +115,8 @@ class StereoDataModule(L.LightningDataModule):
         self.root = Path(root)
         self.config = config
         size = tuple(config.input_size)
-        self.train_set = open_dataset(
-            self.root,
-            "train",
-            PrepareSample(size, config.points, config.mirror),
-            cache=config.cache,
-            towns=config.towns,
-        )
+        self.train_set = open_dataset(self.root, "train", None, cache=config.cache, towns=config.towns)
+        self.train_prepare = PrepareSample(size, config.points, config.mirror)
         self.val_set = open_dataset(
             self.root, "val", PrepareSample(size, config.points, False), cache=config.cache, towns=config.towns
         )
@@ -90,12 +129,12 @@ class StereoDataModule(L.LightningDataModule):
                 f"{config.batch_size}; lower --batch-size or generate more pairs"
             )
 
-    def _loader(self, dataset, shuffle: bool, drop_last: bool = False) -> DataLoader:
+    def _loader(self, dataset, sampler=None, drop_last: bool = False) -> DataLoader:
         workers = self.config.num_workers
         return DataLoader(
             dataset,
             batch_size=self.config.batch_size,
-            shuffle=shuffle,
+            sampler=sampler,
             drop_last=drop_last,
             num_workers=workers,
             collate_fn=collate,
@@ -103,10 +142,12 @@ class StereoDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_set, shuffle=True, drop_last=True)
+        """Shuffled by :class:`EpochSampler`, augmented by :class:`EpochSeeded`: exact on resume."""
+        dataset = EpochSeeded(self.train_set, self.train_prepare, self.config.seed)
+        return self._loader(dataset, EpochSampler(len(self.train_set), self.config.seed), drop_last=True)
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader(self.val_set, shuffle=False)
+        return self._loader(self.val_set)
 
     def bn_dataloader(self) -> DataLoader:
         """Training pairs in a fixed order without augmentation, for re-estimating BatchNorm statistics."""
@@ -114,7 +155,7 @@ class StereoDataModule(L.LightningDataModule):
         plain = open_dataset(
             self.root, "train", PrepareSample(size, 1, False), cache=self.config.cache, towns=self.config.towns
         )
-        return self._loader(plain, shuffle=False)
+        return self._loader(plain)
 
     def steps_per_epoch(self) -> int:
         return max(1, math.floor(len(self.train_set) / self.config.batch_size))

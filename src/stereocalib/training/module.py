@@ -22,6 +22,7 @@ from stereocalib.models.losses import masked_mean
 from stereocalib.models.networks import CalibrationNet
 from stereocalib.training.checkpoint import build_model
 from stereocalib.training.config import TrainConfig
+from stereocalib.training.loaders import seed_of
 
 MONITOR = "val/error"
 
@@ -45,13 +46,18 @@ class CalibrationModule(L.LightningModule):
     def forward(self, left: Tensor, right: Tensor) -> Tensor:
         return self.model(left, right)
 
+    def on_train_epoch_start(self) -> None:
+        # The global generator (dropout) restarts from (seed, epoch): a run resumed at an epoch boundary draws what
+        # the uninterrupted run drew. Data order and augmentation have their own seeds (training.loaders).
+        torch.manual_seed(seed_of(self.config.seed, self.current_epoch, 0xD80))
+
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         z = self.model(batch["left"], batch["right"])
         total, terms = self.model.loss(z, batch)
         B = z.shape[0]
         self.log("train/loss", total, on_step=True, on_epoch=True, prog_bar=True, batch_size=B)
         for name, value in zip(self.model.names, terms):
-            self.log(f"train_term/{name}", value, on_step=False, on_epoch=True, batch_size=B)
+            self.log(f"train_term/{name}", value, on_step=False, on_epoch=True, batch_size=B, sync_dist=True)
         return total
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
@@ -59,23 +65,27 @@ class CalibrationModule(L.LightningModule):
         total, _ = self.model.loss(z, batch)
         err, valid = standardised_errors(self.model, z, batch)
         B = z.shape[0]
-        self.log("val/loss", total, on_epoch=True, batch_size=B)
-        self.log(MONITOR, masked_mean(err, valid), on_epoch=True, prog_bar=True, batch_size=B)
+        self.log("val/loss", total, on_epoch=True, batch_size=B, sync_dist=True)
+        self.log(MONITOR, masked_mean(err, valid), on_epoch=True, prog_bar=True, batch_size=B, sync_dist=True)
         for i, name in enumerate(self.model.names):
-            self.log(f"val_error/{name}", masked_mean(err[:, i], valid[:, i]), on_epoch=True, batch_size=B)
+            self.log(
+                f"val_error/{name}", masked_mean(err[:, i], valid[:, i]), on_epoch=True, batch_size=B, sync_dist=True
+            )
         if "fx" in self.model.names:
             W = batch["size"][:, 0].to(z.dtype)
             fx = self.model.codec.decode(z, batch["size"].to(z.dtype))[:, self.model.codec.index("fx")]
             true_fx = batch["target"][:, OUTPUTS.index("fx")].to(z.dtype)
             ok = torch.isfinite(true_fx)
             hfov_err = deg((fx_to_hfov(fx, W) - fx_to_hfov(torch.where(ok, true_fx, fx), W)).abs())
-            self.log("val/hfov_deg", masked_mean(hfov_err, ok), on_epoch=True, prog_bar=True, batch_size=B)
+            self.log(
+                "val/hfov_deg", masked_mean(hfov_err, ok), on_epoch=True, prog_bar=True, batch_size=B, sync_dist=True
+            )
 
     def on_train_epoch_end(self) -> None:
         weights = self.model.criterion.weights()
         if weights is not None:
             for name, w in zip(self.model.names, weights):
-                self.log(f"cpl_weight/{name}", w, on_epoch=True)
+                self.log(f"cpl_weight/{name}", w, on_epoch=True, sync_dist=True)
 
     def configure_optimizers(self):
         c = self.config

@@ -9,6 +9,7 @@ split only; the test split is never read.
 from __future__ import annotations
 
 import os
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -19,20 +20,52 @@ from stereocalib.errors import StereocalibError
 CHECKPOINTS = ("best.ckpt", "last.ckpt")
 
 
-def _prepare_run(out: Path, resume: bool) -> None:
+def _prepare_run(out: Path, resume: bool) -> bool:
+    """Check the run folder; returns whether to resume from RUN/last.ckpt. A run killed during its first epoch has
+    no last.ckpt yet (at most a best.ckpt): --resume starts it over."""
     if resume:
         if not (out / "last.ckpt").is_file():
+            if (out / "config.yaml").is_file() or (out / "best.ckpt").is_file():
+                print(f"{out}: no last.ckpt (stopped in its first epoch); starting the run over", file=sys.stderr)
+                (out / "best.ckpt").unlink(missing_ok=True)
+                return False
             raise StereocalibError(f"{out / 'last.ckpt'}: nothing to resume; train without --resume first")
         from stereocalib.models.config import read_checkpoint
 
         read_checkpoint(out / "last.ckpt")  # a truncated or foreign file is a one-line error, not Lightning's traceback
-        return
+        return True
     existing = [name for name in CHECKPOINTS if (out / name).exists()]
     if existing:
         raise StereocalibError(
             f"{out}: already holds {', '.join(existing)}; pass --resume to continue it or choose a new --out"
         )
     out.mkdir(parents=True, exist_ok=True)
+    return False
+
+
+def atomic_checkpoint_io():
+    """Lightning's checkpoint writer, made atomic: a kill while saving leaves the previous file whole."""
+    import torch
+    from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
+
+    class AtomicCheckpointIO(TorchCheckpointIO):
+        def save_checkpoint(self, checkpoint, path, storage_options=None) -> None:
+            with atomic_open(path, "wb") as fh:
+                torch.save(checkpoint, fh)
+
+    return AtomicCheckpointIO()
+
+
+def lightning_to_stderr(progress: bool) -> None:
+    """Lightning's banners and tips go to stderr (stdout carries only our result), and none at all when quiet."""
+    import logging
+
+    for name in ("lightning.pytorch", "lightning.fabric"):
+        logger = logging.getLogger(name)
+        for handler in list(logger.handlers):
+            if isinstance(handler, logging.StreamHandler) and getattr(handler, "stream", None) is sys.stdout:
+                handler.setStream(sys.stderr)
+        logger.setLevel(logging.INFO if progress else logging.WARNING)
 
 
 def check_devices(accelerator: str) -> None:
@@ -96,6 +129,7 @@ def train(
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
     out = Path(out)
     check_split_protocol(data, split)
+    lightning_to_stderr(progress)
     check_devices(accelerator)
     devices_options = {"accelerator": accelerator, "devices": devices, "strategy": strategy, "num_nodes": num_nodes}
     make_trainer(
@@ -105,7 +139,7 @@ def train(
         enable_progress_bar=False,
         enable_model_summary=False,
     )  # fmt: skip  (rejects bad options before anything is written)
-    _prepare_run(out, resume)
+    resume = _prepare_run(out, resume)
     L.seed_everything(config.seed, workers=True, verbose=False)
     datamodule = StereoDataModule(data, config)
     module = CalibrationModule(config.to_dict())
@@ -115,8 +149,11 @@ def train(
         return _fit_average(module, datamodule, out)
 
     on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
-    best = ModelCheckpoint(
-        dirpath=out, filename="best", monitor=MONITOR, mode="min", save_last=True, enable_version_counter=False
+    # best.ckpt: the lowest validation error. last.ckpt: the end of every epoch, what --resume continues from (its
+    # own callback: Lightning's save_last only writes when a top-k checkpoint is written, i.e. when val improves).
+    best = ModelCheckpoint(dirpath=out, filename="best", monitor=MONITOR, mode="min", enable_version_counter=False)
+    latest = ModelCheckpoint(
+        dirpath=out, filename="last", monitor=None, save_top_k=1, every_n_epochs=1, enable_version_counter=False
     )
     trainer = make_trainer(
         max_epochs=config.max_epochs,
@@ -127,10 +164,11 @@ def train(
         deterministic=True if on_cpu else "warn",
         default_root_dir=out,
         logger=[CSVLogger(out, name="logs"), TensorBoardLogger(out, name="tensorboard")],
-        callbacks=[best, EarlyStopping(MONITOR, patience=config.patience, mode="min")],
+        callbacks=[best, latest, EarlyStopping(MONITOR, patience=config.patience, mode="min")],
         enable_progress_bar=progress,
         enable_model_summary=progress,
         log_every_n_steps=min(50, datamodule.steps_per_epoch()),
+        plugins=[atomic_checkpoint_io()],
     )
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(out / "last.ckpt") if resume else None)
     summary: dict[str, Any] = {

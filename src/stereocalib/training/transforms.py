@@ -31,7 +31,7 @@ def mirror_pixels(u: torch.Tensor, d: torch.Tensor, width: int) -> torch.Tensor:
     return width - 1 - u + d
 
 
-def sample_points(disparity: torch.Tensor | None, count: int) -> torch.Tensor:
+def sample_points(disparity: torch.Tensor | None, count: int, generator: torch.Generator | None = None) -> torch.Tensor:
     """``count`` random valid pixels (u, v, d) of a disparity map (H, W) (NaN rows if too few or no map)."""
     points = torch.full((count, 3), float("nan"))
     if disparity is None or count == 0:
@@ -39,7 +39,7 @@ def sample_points(disparity: torch.Tensor | None, count: int) -> torch.Tensor:
     valid = torch.nonzero(torch.isfinite(disparity) & (disparity > 0))
     if len(valid) == 0:
         return points
-    pick = valid[torch.randint(len(valid), (count,))]
+    pick = valid[torch.randint(len(valid), (count,), generator=generator)]
     v, u = pick[:, 0], pick[:, 1]
     return torch.stack([u.float(), v.float(), disparity[v, u]], -1)
 
@@ -49,8 +49,8 @@ class PrepareSample:
 
     ``size`` is the label resolution (W, H) of the original images; the images are resized to ``input_size``.
     ``points`` - 1 extra CPL pixels are drawn from the true disparity map; ``mirror``: with probability 1/2 the
-    pair is mirrored and swapped (training only). Random draws use torch's global generator (seeded by Lightning
-    per worker, so runs are reproducible).
+    pair is mirrored and swapped (training only). Random draws use ``generator`` (training: one seeded per sample
+    and epoch by :class:`~stereocalib.training.loaders.EpochSeeded`), else torch's global generator.
     """
 
     def __init__(self, input_size: tuple[int, int], points: int = 1, mirror: bool = False) -> None:
@@ -58,12 +58,12 @@ class PrepareSample:
         self.points = int(points)
         self.mirror = mirror
 
-    def __call__(self, sample: dict[str, Any]) -> dict[str, Any]:
+    def __call__(self, sample: dict[str, Any], generator: torch.Generator | None = None) -> dict[str, Any]:
         left, right, rig = sample["left"], sample["right"], sample["rig"]
         H, W = left.shape[-2:]
         target, ref = sample["target"], sample["ref"]
-        extra = sample_points(sample.get("disparity"), self.points - 1)
-        if self.mirror and bool(torch.rand(()) < 0.5):
+        extra = sample_points(sample.get("disparity"), self.points - 1, generator)
+        if self.mirror and bool(torch.rand((), generator=generator) < 0.5):
             left, right = right.flip(-1), left.flip(-1)
             d_ref = float(target[OUTPUTS.index("disparity")])
             u_ref = float(mirror_pixels(ref[0], torch.tensor(d_ref), W))
