@@ -267,7 +267,8 @@ def train_data(tmp_path_factory) -> Path:
 
 def _train_cmd(data: Path, out: Path) -> list[str]:
     return [sys.executable, "-m", "stereocalib", "train", "--config", "sn-cpl-a", "--data", str(data),
-            "--out", str(out), "--max-epochs", "3", "--batch-size", "8", "--input-size", "64x32", "--quiet"]  # fmt: skip
+            "--out", str(out), "--max-epochs", "3", "--batch-size", "8", "--input-size", "64x32",
+            "--quiet"]  # fmt: skip
 
 
 def _weights(path: Path) -> dict:
