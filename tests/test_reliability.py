@@ -35,6 +35,9 @@ def env(tmp_path_factory) -> dict[str, Path]:
     (root / "truncated.png").write_bytes((root / "ok.png").read_bytes()[:200])
     Image.fromarray(good[:, :-8]).save(root / "narrower.png")
     Image.fromarray(good[:20, :20]).save(root / "tiny.png")
+    Image.fromarray(good).save(root / "whole.jpg")
+    (root / "truncated.jpg").write_bytes((root / "whole.jpg").read_bytes()[:3000])
+    Image.new("L", (17000, 40)).save(root / "huge.png")
     (root / "unmatched").mkdir()
     Image.fromarray(good).save(root / "unmatched" / "000001.png")
     (root / "not.ckpt").write_text("not a checkpoint")
@@ -75,6 +78,8 @@ CASES = {
     "predict-folder": ("predict {root}/folder {right}", "is a folder"),
     "predict-not-image": ("predict {root}/text.png {right}", "cannot read"),
     "predict-truncated": ("predict {root}/truncated.png {right}", "cannot read"),
+    "predict-truncated-jpeg": ("predict {root}/truncated.jpg {root}/whole.jpg", "truncated JPEG"),
+    "predict-huge-image": ("predict {root}/huge.png {root}/huge.png", "too large"),
     "predict-size-mismatch": ("predict {left} {root}/narrower.png", "differ in size"),
     "predict-too-small": ("predict {root}/tiny.png {root}/tiny.png", "too small"),
     "predict-pair-and-dirs": ("predict {left} {right} --left-dir {root}/empty --right-dir {root}/empty", "not both"),

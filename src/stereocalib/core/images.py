@@ -19,6 +19,10 @@ from stereocalib.errors import StereocalibError
 
 #: Smallest usable image side (px): below this a stereo pair holds too little to calibrate from.
 MIN_SIDE = 32
+#: Largest image accepted (px a side, and pixels): a guard against decompression bombs and typos, far above any
+#: camera's resolution.
+MAX_SIDE = 16384
+MAX_PIXELS = 120_000_000
 #: Pillow modes of 16- and 32-bit single-channel images.
 DEEP_MODES = ("I;16", "I;16B", "I;16L", "I")
 
@@ -40,12 +44,35 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
         raise StereocalibError(f"{path}: is a folder, expected an image file")
     try:
         with Image.open(path) as im:
+            check_size(im.size, str(path))
+            if im.format == "JPEG" and not _jpeg_complete(path):
+                raise StereocalibError(f"{path}: truncated JPEG (no end-of-image marker); re-copy or re-export it")
             im.load()
             return decode(im)
+    except Image.DecompressionBombError:
+        raise StereocalibError(f"{path}: image too large to decode safely (over {MAX_PIXELS:,} pixels)") from None
     except UnidentifiedImageError:
         raise StereocalibError(f"{path}: cannot read: not an image Pillow knows (PNG, JPEG, TIFF, BMP, ...)") from None
     except (OSError, ValueError) as e:
         raise StereocalibError(f"{path}: cannot read image ({e})") from None
+
+
+def check_size(size: tuple[int, int], what: str) -> None:
+    """Raise if an image of ``size`` (W, H) px is larger than :data:`MAX_SIDE` a side or :data:`MAX_PIXELS`."""
+    w, h = size
+    if max(w, h) > MAX_SIDE or w * h > MAX_PIXELS:
+        raise StereocalibError(
+            f"{what}: image of {w}x{h} px is too large (at most {MAX_SIDE} px a side and {MAX_PIXELS:,} pixels); "
+            "downscale it first (the calibration scales back exactly)"
+        )
+
+
+def _jpeg_complete(path: Path) -> bool:
+    """Whether a JPEG file ends with its end-of-image marker FF D9 (allowing trailing padding bytes)."""
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        fh.seek(max(0, fh.tell() - 64))
+        return b"\xff\xd9" in fh.read()
 
 
 def as_rgb(image: Any, what: str) -> np.ndarray:
@@ -88,6 +115,7 @@ def check_pair(left: np.ndarray, right: np.ndarray, what: str = "left and right 
             "a rectified pair has equal sizes"
         )
     h, w = left.shape[:2]
+    check_size((w, h), what)
     if min(h, w) < MIN_SIDE:
         raise StereocalibError(f"{what}: image of {w}x{h} px is too small (need at least {MIN_SIDE} px a side)")
 
