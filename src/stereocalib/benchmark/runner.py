@@ -130,7 +130,11 @@ class BenchmarkRunner:
         if not config.is_file():
             raise StereocalibError(f"{config}: no config for method '{method}'")
         run = self.work / "runs" / self.size.name / self.train_key(protocol) / method
-        cmd = _cli("train", "--config", str(config), "--data", str(data), "--out", str(run),
+        from stereocalib.training.config import builtin_configs
+
+        # A built-in config by its name (what a user types, and a path-free record in cell.json).
+        spec = method if config.parent.resolve() == builtin_configs().resolve() else str(config)
+        cmd = _cli("train", "--config", spec, "--data", str(data), "--out", str(run),
                    "--max-epochs", str(self.size.max_epochs), "--batch-size", str(self.size.batch_size),
                    "--split", protocol.split, "--seed", str(self.seed), *protocol.train_args)  # fmt: skip
         if swaps_backbone(config):
