@@ -67,6 +67,21 @@ def register(sub) -> None:
         "ground-plane fit, fused with the network by their uncertainties; falls back to the network, "
         "with a warning, when no ground is visible)",
     )
+    p.add_argument(
+        "--known",
+        metavar="NAME=VALUE,...",
+        help="what you already know, e.g. fx=721.5,fy=721.5,u0=609.6,v0=172.9,baseline=0.5327 (px, m, degrees; "
+        "height = tz): returned exactly with sigma 0 and used by the geometry, which then runs by default",
+    )
+    p.add_argument(
+        "--calib",
+        metavar="FILE",
+        help="take the known values from a calibration file (Cityscapes JSON, KITTI calib, OpenCV YAML, COLMAP)",
+    )
+    p.add_argument(
+        "--no-refine", action="store_true", help="with --known/--calib: the network and the known values only"
+    )
+    p.add_argument("--strict", action="store_true", help="exit with code 3 if any warning was given")
     p.add_argument("--per-frame", metavar="FILE.csv", help="sequence mode: write each frame's estimate to a CSV")
     p.set_defaults(func=run)
 
@@ -135,6 +150,16 @@ def run(args) -> int:
     if args.per_frame and not sequence:
         raise StereocalibError("--per-frame needs sequence mode (--left-dir and --right-dir)")
 
+    from stereocalib.inference.known import known_from_file, merge_known, parse_known
+
+    sources = []
+    if args.calib:
+        sources.append((f"--calib {args.calib}", known_from_file(args.calib)))
+    if args.known:
+        sources.append(("--known", parse_known(args.known)))
+    known = merge_known(*sources)
+    refine = (args.refine or bool(known)) and not args.no_refine
+
     # Input errors first: they need no model.
     if sequence:
         pairs = match_pairs(args.left_dir, args.right_dir)
@@ -153,14 +178,18 @@ def run(args) -> int:
             tqdm.write(f"stereocalib predict: skipped frame {name}: {message}", file=sys.stderr)
 
         result, frames = calibrator.predict_sequence(
-            [(n, str(a), str(b)) for n, a, b in pairs], progress=not args.json, on_error=report, refine=args.refine
+            [(n, str(a), str(b)) for n, a, b in pairs],
+            progress=not args.json,
+            on_error=report,
+            refine=refine,
+            known=known,
         )
         skipped = sum(f.calibration is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"
         if args.per_frame:
             atomic_write_text(args.per_frame, per_frame_csv(frames))
     else:
-        result = calibrator.predict(left, right, refine=args.refine)
+        result = calibrator.predict(left, right, refine=refine, known=known)
 
     w, h = result.image_size
     text = json.dumps(result.to_json(), indent=2, allow_nan=False)
@@ -176,4 +205,10 @@ def run(args) -> int:
         print(summary(result, what), file=sys.stderr)
         if args.out:
             print(f"wrote {args.out} ({args.format})", file=sys.stderr)
+    else:
+        for warning in result.warnings:
+            print(f"stereocalib predict: warning: {warning}", file=sys.stderr)
+    if args.strict and result.warnings:
+        print(f"stereocalib predict: --strict: {len(result.warnings)} warning(s); exit code 3", file=sys.stderr)
+        return 3
     return 0

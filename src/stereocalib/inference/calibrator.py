@@ -25,7 +25,7 @@ import math
 import os
 import sys
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ from stereocalib.core.images import as_rgb, check_pair, resize
 from stereocalib.core.params import GROUND_POSE, POINT, RIG_FIELDS
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
+from stereocalib.inference.known import check_known
 from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
 from stereocalib.models.config import ModelConfig, build, load_network
 
@@ -79,6 +80,16 @@ class FrameEstimate:
     error: str | None = None
 
 
+def with_known(estimate: Calibration, known: Mapping[str, float]) -> Calibration:
+    """The estimate with the known values (px, m, rad) put in exactly, sigma 0, and each parameter's source."""
+    if not known:
+        return estimate
+    rig = estimate.rig.replace(**known)
+    sigma = {**estimate.sigma, **dict.fromkeys(known, 0.0)}
+    source = {**estimate.diagnostics.get("source", {}), **dict.fromkeys(known, "known")}
+    return estimate.replace(rig=rig, sigma=sigma, diagnostics={**estimate.diagnostics, "source": source})
+
+
 def refined(left: np.ndarray, right: np.ndarray, estimate: Calibration) -> Calibration:
     """A network estimate refined by the pair's geometry (:func:`stereocalib.refine.refine`) with its sigmas as
     the prior's; the fit goes to ``diagnostics["refine"]``, its warnings to the result's warnings."""
@@ -94,11 +105,18 @@ def refined(left: np.ndarray, right: np.ndarray, estimate: Calibration) -> Calib
         "residual_m": ground.get("residual_m"),
         "ground": {k: ground.get(k) for k in GROUND_POSE},
     }
+    source = dict(estimate.diagnostics.get("source", {}))
+    if fit["used"]:
+        geometric = [*GROUND_POSE, "baseline"] if "scale" in result.diagnostics else list(GROUND_POSE)
+        for name in geometric:
+            if source.get(name) != "known":
+                known_height = name == "baseline" and source.get("tz") == "known"
+                source[name] = "ground plane + " + ("known height" if known_height else "network")
     return estimate.replace(
         rig=result.rig,
         sigma=sigma,
         warnings=estimate.warnings + tuple(result.warnings),
-        diagnostics={**estimate.diagnostics, "refine": fit},
+        diagnostics={**estimate.diagnostics, "refine": fit, "source": source},
     )
 
 
@@ -253,6 +271,7 @@ class Calibrator:
                 "crop": [x0, y0, w, h],
                 "uncertainty_parts": {"validation": validation, "mirror": mirror_part},
                 "uncertainty_source": self.stats.source,
+                "source": {n: "network" for n in self.names if n in RIG_FIELDS},
             },
         )
 
@@ -283,7 +302,9 @@ class Calibrator:
                     results[i] = self._calibration(values[j], mirror[j], size, crop)
         return results
 
-    def predict(self, left: Any, right: Any, refine: bool = False) -> Calibration:
+    def predict(
+        self, left: Any, right: Any, refine: bool = False, known: Mapping[str, float] | None = None
+    ) -> Calibration:
         """Calibrate one rectified pair: paths, PIL images, numpy (H, W, 3) uint8 or float [0, 1] arrays, or torch
         (3, H, W) tensors in [0, 1], of equal size.
 
@@ -291,11 +312,17 @@ class Calibrator:
         ``refine``: the estimate is the prior of :func:`stereocalib.refine.refine` (SGBM disparity and a RANSAC
         ground-plane fit for pitch, roll and height, fused by their uncertainties); ``diagnostics["refine"]``
         reports the fit, and its warnings (e.g. no ground in view: the network's pose is kept) join the result's.
+
+        ``known``: parameters the caller knows (px, m, rad; ``height`` = tz; see :mod:`stereocalib.inference.known`).
+        They come back exactly with sigma 0 and are the geometry's prior: known fx and v0 make pitch, roll and the
+        height/baseline ratio observable from the ground plane, a known baseline fixes the height and vice versa.
+        ``diagnostics["source"]`` says where each parameter came from (known, network, ground plane + network).
         """
-        estimate = self.predict_batch([(left, right)])[0]
+        known = check_known(known or {})
+        estimate = with_known(self.predict_batch([(left, right)])[0], known)
         if not refine:
             return estimate
-        return refined(as_rgb(left, "left image"), as_rgb(right, "right image"), estimate)
+        return with_known(refined(as_rgb(left, "left image"), as_rgb(right, "right image"), estimate), known)
 
     # --- sequences -----------------------------------------------------------------------------------------
     def fuse(self, calibrations: Sequence[Calibration]) -> Calibration:
@@ -313,6 +340,7 @@ class Calibrator:
             warnings=tuple(warnings_seen),
             diagnostics={
                 "model": calibrations[0].diagnostics.get("model"),
+                "source": dict(calibrations[0].diagnostics.get("source", {})),
                 "frames": len(calibrations),
                 "uncertainty_source": self.stats.source,
             },
@@ -324,6 +352,7 @@ class Calibrator:
         progress: bool = True,
         on_error: Callable[[str, str], None] | None = None,
         refine: bool = False,
+        known: Mapping[str, float] | None = None,
     ) -> tuple[Calibration, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused Calibration, one FrameEstimate per pair).
 
@@ -344,7 +373,7 @@ class Calibrator:
         for index, item in enumerate(tqdm(items, disable=not progress, file=sys.stderr, unit="pair", desc="predict")):
             name, left, right = item if len(item) == 3 else (str(index), *item)
             try:
-                result = self.predict(left, right, refine=refine)
+                result = self.predict(left, right, refine=refine, known=known)
                 if size is None:
                     size = result.image_size
                 elif result.image_size != size:
@@ -363,7 +392,7 @@ class Calibrator:
             raise StereocalibError(
                 f"none of the {len(frames)} frames of the sequence is usable (first problem: {frames[0].error})"
             )
-        return self.fuse(good), frames
+        return with_known(self.fuse(good), check_known(known or {})), frames
 
     # --- validation statistics -----------------------------------------------------------------------------
     def measure(self, samples: Iterable[tuple[Any, Any, dict[str, float], Any]], progress: bool = False):

@@ -149,10 +149,21 @@ def fuse_scale(tz_fit: float, sigma_fit: float, prior: StereoRig, prior_sigma: d
     camera, so tz / baseline = tz_fit / b0 =: r (relative error sigma_fit / tz_fit). With the prior's own tz
     and baseline (log-normal, relative sigmas), log b is measured twice — by the prior baseline and by
     log tz_prior - log r — and fused by inverse variance; then tz combines the prior tz with r * b. This is how
-    a good height prior corrects a poor baseline and vice versa. None when the prior gives no finite sigma for
-    both (e.g. the ``geometric`` setting, where the baseline is given exactly).
+    a good height prior corrects a poor baseline and vice versa; a known height (sigma 0) fixes the baseline up to
+    the fit's own error. None when the baseline is known (sigma 0: the plane then gives the height directly) or
+    either sigma is missing.
     """
     s_tz, s_b = (float(prior_sigma.get(k, math.nan)) for k in ("tz", "baseline"))
+    if s_tz == 0.0 and math.isfinite(s_b) and s_b > 0 and prior.tz > 0 and tz_fit > 0:
+        # A known height: the plane's height in baselines gives the baseline, b = b0 tz / tz_fit, fused (in log) with
+        # the prior's baseline.
+        s_rho = sigma_fit / tz_fit
+        w_geo, x_geo = 1.0 / s_rho**2, math.log(prior.baseline * prior.tz / tz_fit)
+        w_b, x_b = (prior.baseline / s_b) ** 2, math.log(prior.baseline)
+        x = (w_geo * x_geo + w_b * x_b) / (w_geo + w_b)
+        baseline = math.exp(x)
+        return {"baseline": baseline, "sigma_baseline": baseline * (w_geo + w_b) ** -0.5, "tz": prior.tz,
+                "sigma_tz": 0.0, "ratio": tz_fit / prior.baseline}  # fmt: skip
     if not (math.isfinite(s_tz) and math.isfinite(s_b) and s_tz > 0 and s_b > 0 and prior.tz > 0 and tz_fit > 0):
         return None
     rho, s_rho = math.log(tz_fit / prior.baseline), sigma_fit / tz_fit
