@@ -44,8 +44,8 @@ def check_known(values: Mapping[str, float], what: str = "known values") -> dict
         if name in out and out[name] != number:
             raise StereocalibError(f"{what}: {name} given twice with different values ({out[name]:g} and {number:g})")
         out[name] = number
-    ratio = out.get("fx", 1.0) / out.get("fy", 1.0)
-    if not 0.2 <= ratio <= 5.0:
+    if "fx" in out and "fy" in out and not 0.2 <= out["fx"] / out["fy"] <= 5.0:
+        ratio = out["fx"] / out["fy"]
         raise StereocalibError(f"{what}: fx / fy = {ratio:.3g} is not a camera's pixel aspect; check fx and fy")
     return out
 
