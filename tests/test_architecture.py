@@ -31,7 +31,7 @@ LAYERS = {
 #: Peer imports allowed inside layer 6, in one direction only (no cycles): importer -> imported.
 PEERS = {("datasets", "synth"), ("training", "datasets"), ("training", "synth"), ("evaluation", "datasets"),
          ("evaluation", "synth"), ("benchmark", "evaluation"), ("benchmark", "synth"), ("benchmark", "training"),
-         ("__main__", "cli")}  # fmt: skip
+         ("__main__", "cli"), ("atomic", "errors")}  # fmt: skip
 
 BLOCKER = """
 import importlib.abc, sys
