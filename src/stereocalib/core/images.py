@@ -1,6 +1,7 @@
 """Images in one place: decoding files and arrays to 8-bit RGB, and the resize every network input goes through.
 
-Decoding rule (the same for user images, dataset images and synthetic renders): any format Pillow reads;
+Decoding rule (the same for user images, dataset images and synthetic renders): any format Pillow reads, turned
+upright by its EXIF orientation;
 grey, palette and RGBA are converted to RGB; 16-bit images map their full range 0..65535 onto 0..255
 (p / 257, rounded). The network-input resize is bilinear with antialiasing (``F.interpolate(antialias=True,
 align_corners=False)``), so pixel centres stay at integer coordinates (docs/design.md section 1).
@@ -13,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image, ImageOps, UnidentifiedImageError
 
 from stereocalib.errors import StereocalibError
 
@@ -48,7 +49,7 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
             if im.format == "JPEG" and not _jpeg_complete(path):
                 raise StereocalibError(f"{path}: truncated JPEG (no end-of-image marker); re-copy or re-export it")
             im.load()
-            return decode(im)
+            return decode(ImageOps.exif_transpose(im))  # as a viewer shows it: the EXIF orientation applied
     except Image.DecompressionBombError:
         raise StereocalibError(f"{path}: image too large to decode safely (over {MAX_PIXELS:,} pixels)") from None
     except UnidentifiedImageError:

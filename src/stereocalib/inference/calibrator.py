@@ -318,11 +318,20 @@ class Calibrator:
         height/baseline ratio observable from the ground plane, a known baseline fixes the height and vice versa.
         ``diagnostics["source"]`` says where each parameter came from (known, network, ground plane + network).
         """
+        from stereocalib.inference.checks import estimate_warnings, pair_warnings
+
         known = check_known(known or {})
-        estimate = with_known(self.predict_batch([(left, right)])[0], known)
+        a, b = as_rgb(left, "left image"), as_rgb(right, "right image")
+        what = f"{left} and {right}" if isinstance(left, str | os.PathLike) else "left and right images"
+        check_pair(a, b, what)
+        estimate = self.predict_batch([(a, b)])[0]
+        found, facts = pair_warnings(a, b)
+        estimate = with_known(estimate, known)
+        found += estimate_warnings(self, estimate)
+        estimate = estimate.replace(warnings=tuple(found)).with_diagnostics(checks=facts)
         if not refine:
             return estimate
-        return with_known(refined(as_rgb(left, "left image"), as_rgb(right, "right image"), estimate), known)
+        return with_known(refined(a, b, estimate), known)
 
     # --- sequences -----------------------------------------------------------------------------------------
     def fuse(self, calibrations: Sequence[Calibration]) -> Calibration:

@@ -116,6 +116,7 @@ def fit_ground(
     min_inlier_ratio: float = 0.3,
     max_height: float = 10.0,
     max_sigma_pitch_deg: float = 2.0,
+    max_residual: float = 0.25,
     correlated_pixels: float = 25.0,
     seed: int = 0,
 ) -> GroundEstimate:
@@ -128,7 +129,8 @@ def fit_ground(
     sigmas of their residual (not below ``min_tol_px``), so points where another surface meets the ground
     do not tilt the fit. The covariance of the least-squares refit is inflated by
     ``correlated_pixels`` (matching windows make neighbouring disparities dependent). Weak evidence (few
-    points or inliers, low inlier ratio, no upright plane, sigma(pitch) over ``max_sigma_pitch_deg``) returns
+    points or inliers, low inlier ratio, no upright plane, sigma(pitch) over ``max_sigma_pitch_deg``, an RMS
+    residual over ``max_residual`` m) returns
     the prior's pitch, roll and tz with ``reliable`` False and the reason.
     """
     disparity = np.asarray(disparity, dtype=np.float64)
@@ -225,6 +227,12 @@ def fit_ground(
             rig,
             f"ground fit poorly conditioned (sigma pitch {math.degrees(sigma['pitch']):.2f} "
             f"deg > {max_sigma_pitch_deg:g})",
+            **stats,
+        )
+    if stats["residual"] > max_residual:  # e.g. a swapped pair: a "plane" through scattered points
+        return _fallback(
+            rig,
+            f"poor ground fit (RMS residual {stats['residual'] * 100:.0f} cm > {max_residual * 100:.0f} cm)",
             **stats,
         )
     mask = np.zeros((H, W), dtype=bool)
