@@ -1,0 +1,90 @@
+"""Sanity checks: each bad pair gets its one-line warning, a good pair none, and --strict turns warnings into exit 3."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from stereocalib.cli import main
+from stereocalib.cli.demo import example_files
+from stereocalib.core.images import read_rgb
+from stereocalib.inference.calibrator import Calibrator
+from stereocalib.inference.checks import pair_warnings
+
+KITTI = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "kitti_odometry_00"
+
+
+@pytest.fixture(scope="module")
+def pair():
+    files = example_files()
+    return read_rgb(files["left"]), read_rgb(files["right"])
+
+
+def test_a_good_pair_has_no_warning(pair):
+    warnings, facts = pair_warnings(*pair)
+    assert warnings == [] and facts["matches"] > 100 and facts["median_vertical_offset_px"] < 0.5
+    assert Calibrator.load().predict(*pair, refine=True).warnings == ()
+
+
+def test_identical_images(pair):
+    warnings, _ = pair_warnings(pair[0], pair[0].copy())
+    assert len(warnings) == 1 and "the same" in warnings[0]
+
+
+def test_swapped_pair_is_flagged_and_its_ground_fit_rejected(pair):
+    result = Calibrator.load().predict(pair[1], pair[0], refine=True)
+    assert any("swapped" in w for w in result.warnings)
+    assert not result.diagnostics["refine"]["used"] and "poor ground fit" in result.diagnostics["refine"]["reason"]
+
+
+def test_unrectified_pair_reports_the_vertical_offset(pair):
+    rotated = np.asarray(Image.fromarray(pair[1]).rotate(2, resample=Image.BICUBIC))
+    warnings, facts = pair_warnings(pair[0], rotated)
+    assert any("not rectified" in w for w in warnings) and facts["median_vertical_offset_px"] > 1.0
+    shifted = np.roll(pair[1], 4, axis=0)  # a 4-row vertical shift
+    warnings, facts = pair_warnings(pair[0], shifted)
+    assert any("not rectified" in w for w in warnings) and facts["median_vertical_offset_px"] == pytest.approx(
+        4, abs=0.6
+    )
+
+
+def test_textureless_pair():
+    ramp = np.repeat(np.repeat(np.linspace(0, 255, 240)[None, :, None], 120, 0), 3, 2).astype(np.uint8)  # 1 grey/px
+    warnings, _ = pair_warnings(ramp, np.roll(ramp, -3, axis=1))
+    assert any("too little texture" in w for w in warnings)
+
+
+def test_exif_orientation_is_honoured(tmp_path):
+    image = np.zeros((40, 60, 3), np.uint8)
+    image[:, :10] = 255  # a white band on the left
+    pil = Image.fromarray(image)
+    exif = pil.getexif()
+    exif[0x0112] = 6  # "rotate 90 CW to view"
+    pil.save(tmp_path / "r.jpg", exif=exif, quality=95)
+    upright = read_rgb(tmp_path / "r.jpg")
+    assert upright.shape == (60, 40, 3) and upright[:10].mean() > 200  # the band is now on top
+
+
+def test_strict_turns_warnings_into_exit_3(capsys):
+    files = example_files()
+    assert main(["predict", files["left"], files["right"], "--json", "--strict"]) == 0
+    capsys.readouterr()
+    assert main(["predict", files["right"], files["left"], "--json", "--strict"]) == 3
+    captured = capsys.readouterr()
+    assert "swapped" in json.dumps(json.loads(captured.out)["warnings"]) and "warning: left and right" in captured.err
+
+
+@pytest.mark.skipif(not KITTI.is_dir(), reason="real KITTI frames not beside the checkout")
+def test_real_kitti_pairs_with_their_calibration_have_no_warning():
+    cal = Calibrator.load()
+    from stereocalib.inference.known import known_from_file
+
+    known = known_from_file(KITTI / "calib.txt")
+    for frame in ("000000", "000003"):
+        result = cal.predict(KITTI / "image_2" / f"{frame}.png", KITTI / "image_3" / f"{frame}.png", known=known,
+                             refine=True)  # fmt: skip
+        assert result.warnings == (), result.warnings
