@@ -55,10 +55,13 @@ def disparity_proxy(disparity: np.ndarray, u_ref: float, v_ref: float, radius: i
 
 
 def _check_inputs(left, right, prior: StereoRig) -> tuple[np.ndarray, np.ndarray]:
-    missing = [k for k in NEEDED if not (math.isfinite(getattr(prior, k)) and getattr(prior, k) > 0)]
+    # The principal point may lie anywhere (a crop moves it outside the image); focal lengths and baseline are > 0.
+    missing = [
+        k for k in NEEDED if not (math.isfinite(getattr(prior, k)) and (k in ("u0", "v0") or getattr(prior, k) > 0))
+    ]
     if missing:
         raise StereocalibError(
-            f"refine needs a prior with positive {', '.join(missing)}; pass a calibration "
+            f"refine needs a prior with finite {', '.join(missing)} (fx, fy and baseline > 0); pass a calibration "
             "or a network prediction that gives them"
         )
     left, right = as_uint8(left), as_uint8(right)
