@@ -12,7 +12,14 @@ Rows: ``network``; ``+ refine`` (the ground plane); ``+ known intrinsics`` (fx, 
 v0 (px), baseline (%), height (cm), pitch (deg) — medians over a set's pairs. Coverage: the fraction of (pair,
 parameter) truths within 1 and 2 of the claimed sigmas, per parameter, for the ``network`` and ``+ refine`` rows.
 
-Usage: python bench/real_data.py [--real ../shared/data/real] [--out bench/results/real]
+Domain term (``--store-domain``): the real-image part of the uncertainty. From the ``network`` row, per parameter
+with a truth (fx, fy, u0, v0, baseline, tz, pitch): the scale-free errors' mean square in each set, averaged over
+the sets (so the 11 KITTI-06 frames count as one set, like the single Middlebury pairs), less the mean square of the
+synthetic validation sigma; its root is stored in ``src/stereocalib/weights/model.json`` (``uncertainty``,
+``domain_sigma_scale_free``). The coverage that term gives on a set it was not fitted on (leave one set out) is
+reported beside the in-sample one. These sets decide an uncertainty scale, never a network weight.
+
+Usage: python bench/real_data.py [--real ../shared/data/real] [--out bench/results/real] [--store-domain]
 """
 
 from __future__ import annotations
@@ -98,10 +105,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--real", type=Path, default=ROOT.parent / "shared" / "data" / "real")
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "real")
+    parser.add_argument("--store-domain", action="store_true", help="fit the domain term and store it in the model")
     args = parser.parse_args(argv)
     cal = Calibrator.load()
     results: dict = {"command": "python bench/real_data.py", "model": "shipped", "sets": {}, "coverage": {}}
     z_rows: dict[str, list[dict]] = {"network": [], "+ refine": []}
+    network_errors: list[tuple[str, dict, tuple]] = []  # (set, scale-free errors, (result, truth)): network row
     t0 = time.time()
     for s in real_sets(args.real):
         truth = s["truth"]
@@ -117,6 +126,8 @@ def main(argv: list[str] | None = None) -> dict:
                 per_pair.append(errors(result, truth))
                 if row in z_rows:
                     z_rows[row].append(z_scores(result, truth))
+                if row == "network":
+                    network_errors.append((s["name"], scale_free_errors(result, truth), (result, truth)))
             table[row] = {c: float(np.nanmedian([e[c] for e in per_pair])) if any(
                 math.isfinite(e[c]) for e in per_pair) else None for c in COLUMNS}  # fmt: skip
             for c in given:
@@ -129,12 +140,89 @@ def main(argv: list[str] | None = None) -> dict:
                 "within_2_sigma": _fraction([z[c] for z in zs], 2.0)}
             for c in COLUMNS
         }  # fmt: skip
+    domain, loso = fit_domain(network_errors, cal), {}
+    for held_out in dict.fromkeys(name for name, _, _ in network_errors):
+        others = fit_domain([e for e in network_errors if e[0] != held_out], cal)
+        loso[held_out] = [domain_z(*pair, others) for name, _, pair in network_errors if name == held_out]
+    results["domain"] = {
+        "sigma_scale_free": domain,
+        "coverage_leave_one_set_out": {
+            c: {"within_1_sigma": _fraction([z[c] for zs in loso.values() for z in zs], 1.0),
+                "within_2_sigma": _fraction([z[c] for zs in loso.values() for z in zs], 2.0)}
+            for c in DOMAIN_PARAMS
+        },
+    }  # fmt: skip
+    if args.store_domain:
+        store_domain(domain, [s for s in results["sets"]])
     results["seconds"] = round(time.time() - t0, 1)
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "results.json", json.dumps(results, indent=2, allow_nan=False) + "\n")
     atomic_write_text(args.out / "results.md", markdown(results))
     print(markdown(results))
     return results
+
+
+#: Parameters whose real-image error the sets measure (a truth on every set, or on KITTI for tz and pitch).
+DOMAIN_PARAMS = ("fx", "fy", "u0", "v0", "baseline", "tz", "pitch")
+
+
+def scale_free_errors(result, truth: StereoRig) -> dict[str, float]:
+    """The network's signed errors in its scale-free quantities, at the window it saw (NaN: no truth)."""
+    from stereocalib.inference.uncertainty import scale_free
+
+    x0, y0, w, h = result.diagnostics["crop"]
+    size = np.array([[w, h]], dtype=np.float64)
+    shift = {"u0": x0, "v0": y0}
+    out = {}
+    for name in DOMAIN_PARAMS:
+        pred, true = getattr(result.rig, name) - shift.get(name, 0), getattr(truth, name) - shift.get(name, 0)
+        out[name] = float(scale_free(name, np.array([pred]), size)[0] - scale_free(name, np.array([true]), size)[0])
+    return out
+
+
+def fit_domain(rows: list[tuple[str, dict, tuple]], cal) -> dict[str, float]:
+    """The domain sigma per parameter (scale-free): set-averaged mean square error less the validation variance."""
+    out = {}
+    for name in DOMAIN_PARAMS:
+        per_set = {}
+        for set_name, errors_, _ in rows:
+            if math.isfinite(errors_[name]):
+                per_set.setdefault(set_name, []).append(errors_[name] ** 2)
+        if not per_set:
+            continue
+        mse = float(np.mean([np.mean(v) for v in per_set.values()]))
+        out[name] = math.sqrt(max(mse - cal.stats.sigma.get(name, 0.0) ** 2, 0.0))
+    return out
+
+
+def domain_z(result, truth: StereoRig, domain: dict[str, float]) -> dict[str, float]:
+    """|estimate - truth| / sigma, the sigma being the result's own with ``domain`` (scale-free) in quadrature."""
+    from stereocalib.inference.uncertainty import real_sigma
+
+    _, _, w, h = result.diagnostics["crop"]
+    own = result.diagnostics["uncertainty_parts"]
+    out = {}
+    for name in DOMAIN_PARAMS:
+        value = getattr(result.rig, name)
+        d = real_sigma(name, domain[name], value, (w, h)) if name in domain else 0.0
+        sigma = math.sqrt(own["validation"][name] ** 2 + own["mirror"][name] ** 2 + d**2)
+        error = abs(value - getattr(truth, name))
+        out[name] = error / sigma if math.isfinite(error) and sigma > 0 else math.nan
+    return out
+
+
+def store_domain(domain: dict[str, float], sets: list[str]) -> None:
+    """Write the domain term into the shipped model's model.json (atomically)."""
+    from stereocalib.inference.calibrator import META, SHIPPED_DIR
+
+    path = SHIPPED_DIR / META
+    meta = json.loads(path.read_text(encoding="utf-8"))
+    meta["uncertainty"]["domain_sigma_scale_free"] = domain
+    meta["uncertainty"]["domain_source"] = (
+        f"real pairs with published calibration ({'; '.join(sets)}; bench/real_data.py)"
+    )
+    atomic_write_text(path, json.dumps(meta, indent=2) + "\n")
+    print(f"stored the domain term in {path}", flush=True)
 
 
 def _fraction(values: list[float], k: float) -> float | None:
@@ -161,6 +249,17 @@ def markdown(results: dict) -> str:
         lines.append(f"| {row} | " + " | ".join(
             f"{cell(cov[c]['within_1_sigma'])} / {cell(cov[c]['within_2_sigma'])} (n {cov[c]['n']})" for c in COLUMNS)
             + " |")  # fmt: skip
+    domain = results.get("domain", {})
+    if domain:
+        loso = domain["coverage_leave_one_set_out"]
+        lines += ["", "Domain term fitted on these sets (scale-free sigma) and the `network` row's coverage with it "
+                  "on a set it was not fitted on (leave one set out):", "",
+                  "| | " + " | ".join(DOMAIN_PARAMS) + " |", "|---|" + "---|" * len(DOMAIN_PARAMS),
+                  "| domain sigma | " + " | ".join(cell(domain["sigma_scale_free"].get(c)) for c in DOMAIN_PARAMS)
+                  + " |",
+                  "| within 1 / 2 sigma | " + " | ".join(
+                      f"{cell(loso[c]['within_1_sigma'])} / {cell(loso[c]['within_2_sigma'])}" for c in DOMAIN_PARAMS)
+                  + " |"]  # fmt: skip
     lines += ["", "~: against an approximate truth (KITTI's set-up height 1.65 m and pitch 0)."]
     return "\n".join(lines) + "\n"
 

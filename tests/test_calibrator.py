@@ -254,3 +254,20 @@ def test_predict_sequence_with_no_usable_frame_is_an_error(cal, tmp_path):
         cal.predict_sequence([(missing, missing), (missing, missing)], progress=False)
     with pytest.raises(StereocalibError, match="no frames"):
         cal.predict_sequence([], progress=False)
+
+
+def test_domain_term_adds_in_quadrature_and_does_not_average_away(tiny_checkpoint):
+    """A real-image (domain) sigma joins the validation and mirror parts in quadrature; fusing frames of one rig
+    shrinks the other parts but keeps the domain part whole (it is the same bias in every frame)."""
+    cal = Calibrator.load(tiny_checkpoint)
+    cal.stats.domain = {"fx": 0.3, "baseline": 0.2}
+    left, right = street_pair(120, 60, seed=5)
+    result = cal.predict(left, right)
+    parts = result.diagnostics["uncertainty_parts"]
+    assert parts["domain"]["fx"] == pytest.approx(result.rig.fx * math.sinh(0.3), rel=1e-6)
+    assert parts["domain"]["u0"] == 0.0
+    for name in ("fx", "u0", "baseline"):
+        expected = math.sqrt(parts["validation"][name] ** 2 + parts["domain"][name] ** 2 + parts["mirror"][name] ** 2)
+        assert result.sigma[name] == pytest.approx(expected, rel=1e-9)
+    fused = cal.fuse([result] * 4)
+    assert fused.sigma["fx"] >= parts["domain"]["fx"] and fused.sigma["fx"] < result.sigma["fx"] + 1e-9

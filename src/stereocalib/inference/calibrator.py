@@ -258,8 +258,12 @@ class Calibrator:
             n: real_sigma(n, self.stats.sigma[n], estimate[n], (w, h)) if n in self.stats.sigma else math.nan
             for n in self.names
         }
+        domain = {
+            n: real_sigma(n, self.stats.domain[n], estimate[n], (w, h)) if n in self.stats.domain else 0.0
+            for n in self.names
+        }
         mirror_part = dict(zip(self.names, (float(m) for m in mirror)))
-        sigma = {n: math.hypot(validation[n], mirror_part[n]) for n in self.names}
+        sigma = {n: math.sqrt(validation[n] ** 2 + domain[n] ** 2 + mirror_part[n] ** 2) for n in self.names}
         return Calibration(
             rig=StereoRig.from_dict(estimate).cropped(-x0, -y0),
             sigma=sigma,
@@ -269,7 +273,7 @@ class Calibrator:
             diagnostics={
                 "model": self.source or "in memory",
                 "crop": [x0, y0, w, h],
-                "uncertainty_parts": {"validation": validation, "mirror": mirror_part},
+                "uncertainty_parts": {"validation": validation, "domain": domain, "mirror": mirror_part},
                 "uncertainty_source": self.stats.source,
                 "source": {n: "network" for n in self.names if n in RIG_FIELDS},
             },
@@ -337,10 +341,19 @@ class Calibrator:
     def fuse(self, calibrations: Sequence[Calibration]) -> Calibration:
         """One calibration from per-frame estimates of one rig (same image size), weighted by their uncertainty."""
         names = [n for n in self.names if n in RIG_FIELDS]
+        parts = [c.diagnostics["uncertainty_parts"] for c in calibrations]
+        # The real-image (domain) part is the same bias in every frame of one rig: it does not average away, so it
+        # is set aside, the rest is fused, and it is added back in full.
+        domain = [p.get("domain", {}) for p in parts]
         values = [{n: getattr(c.rig, n) for n in names} for c in calibrations]
-        sigmas = [{n: c.sigma[n] for n in names} for c in calibrations]
-        validation = [c.diagnostics["uncertainty_parts"]["validation"] for c in calibrations]
+        sigmas = [
+            {n: math.sqrt(max(c.sigma[n] ** 2 - d.get(n, 0.0) ** 2, 0.0)) for n in names}
+            for c, d in zip(calibrations, domain)
+        ]
+        validation = [p["validation"] for p in parts]
         fused, sigma = fuse_frames(values, sigmas, validation, self.stats.correlation)
+        for n in names:
+            sigma[n] = math.hypot(sigma[n], float(np.mean([d.get(n, 0.0) for d in domain])))
         warnings_seen = dict.fromkeys(w for c in calibrations for w in c.warnings)
         return Calibration(
             rig=StereoRig.from_dict(fused),

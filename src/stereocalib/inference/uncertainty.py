@@ -2,7 +2,7 @@
 
 The networks predict point estimates only. The sigma of one pair's estimate of parameter p (real units at the
 image's own resolution: px for fx, fy, u0, v0, disparity; m for baseline, tx, ty, tz; rad for pitch, yaw,
-roll) combines two parts in quadrature, sigma_p = sqrt(validation_p^2 + mirror_p^2):
+roll) combines three parts in quadrature, sigma_p = sqrt(validation_p^2 + domain_p^2 + mirror_p^2):
 
 - validation: the model's error scale, sqrt(pi / 2) * its mean absolute error on its validation split (never
   the test split). sqrt(pi / 2) = 1.2533 turns a mean absolute error into the standard deviation of a Gaussian
@@ -10,6 +10,9 @@ roll) combines two parts in quadrature, sigma_p = sqrt(validation_p^2 + mirror_p
   :mod:`stereocalib.models.targets`), so it transfers to any resolution, and converted at the estimate
   (fx: sigma_fx = fx sinh(sigma_log) ~ fx sigma_log; u0: sigma * W). It describes validation data like the
   training data (synthetic streets); on real images the true errors are typically larger.
+- domain: the real-image term, a scale-free sigma per parameter measured on real pairs with published calibration
+  (``bench/real_data.py --store-domain``): synthetic validation cannot see how much worse the network is on real
+  streets, so without it the sigmas would be far too small there. Converted like the validation part.
 - mirror: half the difference between the estimates from the pair and from its mirrored-and-swapped pair
   (mapped back), i.e. each one's distance from their mean, which is the estimate returned. It flags pairs on
   which the network is unstable; it is 0 without the mirror test-time augmentation.
@@ -48,7 +51,9 @@ class ValidationStats:
     sigma: sqrt(pi / 2) * MAE of the scale-free quantity (log ratio for fx, fy, disparity; fraction of the
     side for u0, v0; m or rad otherwise); correlation: of the signed errors of two pairs of one episode
     (clipped to [0, 1]); mae: the MAE in real units (px, m, rad) at the validation images' size ``image_size``;
-    mirror_mae: the mean mirror part (real units), for information.
+    mirror_mae: the mean mirror part (real units), for information; domain: the real-image term, a scale-free
+    sigma per parameter measured on real pairs (the error synthetic validation does not see; empty: none measured),
+    with domain_source saying on what.
     """
 
     sigma: dict[str, float]
@@ -58,6 +63,8 @@ class ValidationStats:
     mae: dict[str, float] = field(default_factory=dict)
     mirror_mae: dict[str, float] = field(default_factory=dict)
     source: str = "validation split"
+    domain: dict[str, float] = field(default_factory=dict)
+    domain_source: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -68,6 +75,8 @@ class ValidationStats:
             "mae": self.mae,
             "mirror_mae": self.mirror_mae,
             "source": self.source,
+            "domain_sigma_scale_free": self.domain,
+            "domain_source": self.domain_source,
         }
 
     @classmethod
@@ -80,6 +89,8 @@ class ValidationStats:
             dict(d.get("mae", {})),
             dict(d.get("mirror_mae", {})),
             str(d.get("source", "validation split")),
+            dict(d.get("domain_sigma_scale_free", {})),
+            str(d.get("domain_source", "")),
         )
 
 
