@@ -17,7 +17,8 @@ with a truth (fx, fy, u0, v0, baseline, tz, pitch): the scale-free errors' mean 
 the sets (so the 11 KITTI-06 frames count as one set, like the single Middlebury pairs), less the mean square of the
 synthetic validation sigma; its root is stored in ``src/stereocalib/weights/model.json`` (``uncertainty``,
 ``domain_sigma_scale_free``). The coverage that term gives on a set it was not fitted on (leave one set out) is
-reported beside the in-sample one. These sets decide an uncertainty scale, never a network weight.
+reported beside the in-sample one. These sets decide an uncertainty scale, never a network weight. Coverage is
+counted in the quantities the sigma is defined in (log fx, u0 / W, metres, radians; see :func:`z_scores`).
 
 Usage: python bench/real_data.py [--real ../shared/data/real] [--out bench/results/real] [--store-domain]
 """
@@ -92,12 +93,24 @@ def errors(result, truth: StereoRig) -> dict[str, float]:
     }
 
 
-def z_scores(result, truth: StereoRig) -> dict[str, float]:
-    """|estimate - truth| / sigma per column (NaN where no truth or no sigma; known values are excluded)."""
+def z_scores(result, truth: StereoRig, cal) -> dict[str, float]:
+    """|error| / sigma per column, in the network's scale-free quantities where its sigma is defined (log fx, u0 /
+    W, ...; metres and radians are their own): a log-normal fx sigma of 1.1 means a factor e^1.1 either way, which
+    one symmetric pixel sigma cannot say. NaN where no truth, no sigma, or the value was known."""
+    errors_ = scale_free_errors(result, truth)
+    _, _, w, h = result.diagnostics["crop"]
+    parts = result.diagnostics["uncertainty_parts"]
     out = {}
     for name in COLUMNS:
-        sigma, error = result.sigma.get(name, math.nan), getattr(result.rig, name) - getattr(truth, name)
-        out[name] = abs(error) / sigma if math.isfinite(error) and sigma > 0 else math.nan
+        if result.sigma.get(name, math.nan) == 0.0 or not math.isfinite(errors_[name]):
+            out[name] = math.nan
+            continue
+        if name in ("fx", "fy", "u0", "v0"):
+            mirror = parts["mirror"][name] / {"fx": result.rig.fx, "fy": result.rig.fy, "u0": w, "v0": h}[name]
+            sigma = math.sqrt(cal.stats.sigma[name] ** 2 + cal.stats.domain.get(name, 0.0) ** 2 + mirror**2)
+        else:  # metres and radians: the result's own sigma (refined ones included)
+            sigma = result.sigma[name]
+        out[name] = abs(errors_[name]) / sigma if sigma > 0 else math.nan
     return out
 
 
@@ -125,7 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
                 result = cal.predict(left, right, refine=refine, known=known)
                 per_pair.append(errors(result, truth))
                 if row in z_rows:
-                    z_rows[row].append(z_scores(result, truth))
+                    z_rows[row].append(z_scores(result, truth, cal))
                 if row == "network":
                     network_errors.append((s["name"], scale_free_errors(result, truth), (result, truth)))
             table[row] = {c: float(np.nanmedian([e[c] for e in per_pair])) if any(
@@ -143,7 +156,7 @@ def main(argv: list[str] | None = None) -> dict:
     domain, loso = fit_domain(network_errors, cal), {}
     for held_out in dict.fromkeys(name for name, _, _ in network_errors):
         others = fit_domain([e for e in network_errors if e[0] != held_out], cal)
-        loso[held_out] = [domain_z(*pair, others) for name, _, pair in network_errors if name == held_out]
+        loso[held_out] = [domain_z(*pair, others, cal) for name, _, pair in network_errors if name == held_out]
     results["domain"] = {
         "sigma_scale_free": domain,
         "coverage_leave_one_set_out": {
@@ -195,19 +208,17 @@ def fit_domain(rows: list[tuple[str, dict, tuple]], cal) -> dict[str, float]:
     return out
 
 
-def domain_z(result, truth: StereoRig, domain: dict[str, float]) -> dict[str, float]:
-    """|estimate - truth| / sigma, the sigma being the result's own with ``domain`` (scale-free) in quadrature."""
-    from stereocalib.inference.uncertainty import real_sigma
-
+def domain_z(result, truth: StereoRig, domain: dict[str, float], cal) -> dict[str, float]:
+    """Like :func:`z_scores` for the network row, with ``domain`` in place of the model's own domain term."""
+    errors_ = scale_free_errors(result, truth)
     _, _, w, h = result.diagnostics["crop"]
-    own = result.diagnostics["uncertainty_parts"]
+    mirror = result.diagnostics["uncertainty_parts"]["mirror"]
+    scale = {"fx": result.rig.fx, "fy": result.rig.fy, "u0": w, "v0": h}
     out = {}
     for name in DOMAIN_PARAMS:
-        value = getattr(result.rig, name)
-        d = real_sigma(name, domain[name], value, (w, h)) if name in domain else 0.0
-        sigma = math.sqrt(own["validation"][name] ** 2 + own["mirror"][name] ** 2 + d**2)
-        error = abs(value - getattr(truth, name))
-        out[name] = error / sigma if math.isfinite(error) and sigma > 0 else math.nan
+        m = mirror[name] / scale.get(name, 1.0)
+        sigma = math.sqrt(cal.stats.sigma.get(name, 0.0) ** 2 + domain.get(name, 0.0) ** 2 + m**2)
+        out[name] = abs(errors_[name]) / sigma if math.isfinite(errors_[name]) and sigma > 0 else math.nan
     return out
 
 
