@@ -26,7 +26,8 @@ HEAVY = ("lightning", "pandas", "matplotlib", "skimage", "tensorboard", "kornia"
 #: Layer of each top-level module/package (docs/design.md section 9): a module imports only from layers <= its own.
 LAYERS = {
     "errors": 0, "atomic": 0, "_version": 0, "core": 1, "io": 2, "models": 3, "refine": 4, "inference": 5,
-    "synth": 6, "datasets": 6, "training": 6, "evaluation": 6, "benchmark": 6, "cli": 7, "__main__": 7,
+    "synth": 6, "datasets": 6, "training": 6, "evaluation": 6, "benchmark": 6, "viz": 6, "web": 6, "cli": 7,
+    "__main__": 7,
 }  # fmt: skip
 #: Peer imports allowed inside layer 6, in one direction only (no cycles): importer -> imported.
 PEERS = {("datasets", "synth"), ("training", "datasets"), ("training", "synth"), ("evaluation", "datasets"),

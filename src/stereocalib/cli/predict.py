@@ -19,6 +19,7 @@ import io
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
@@ -82,6 +83,14 @@ def register(sub) -> None:
         "--no-refine", action="store_true", help="with --known/--calib: the network and the known values only"
     )
     p.add_argument("--strict", action="store_true", help="exit with code 3 if any warning was given")
+    p.add_argument(
+        "--viz",
+        metavar="OUT.png",
+        help="draw the calibration on the left image: horizon, ground-plane inliers, disparity inset, parameters",
+    )
+    p.add_argument(
+        "--cloud", metavar="OUT.ply", help="write the pair's coloured point cloud (vehicle frame, binary PLY)"
+    )
     p.add_argument("--per-frame", metavar="FILE.csv", help="sequence mode: write each frame's estimate to a CSV")
     p.set_defaults(func=run)
 
@@ -134,6 +143,26 @@ def per_frame_csv(frames) -> str:
     return text.getvalue()
 
 
+def write_pictures(left, right, result, viz: str | None, cloud: str | None) -> None:
+    """--viz: the overlay PNG; --cloud: the binary PLY point cloud (both written atomically)."""
+    import io as bytes_io
+
+    from PIL import Image
+
+    from stereocalib import viz as pictures
+    from stereocalib.atomic import atomic_write_bytes
+
+    if viz:
+        buffer = bytes_io.BytesIO()
+        Image.fromarray(pictures.overlay(left, right, result)).save(buffer, format="PNG")
+        atomic_write_bytes(viz, buffer.getvalue())
+        print(f"wrote {viz} (overlay)", file=sys.stderr)
+    if cloud:
+        points, colours = pictures.point_cloud(left, right, result.rig)
+        pictures.write_ply(cloud, points, colours)
+        print(f"wrote {cloud} ({len(points)} points, vehicle frame)", file=sys.stderr)
+
+
 def run(args) -> int:
     from stereocalib.atomic import atomic_write_text
     from stereocalib.core.images import read_pair
@@ -149,6 +178,15 @@ def run(args) -> int:
         raise StereocalibError("give LEFT RIGHT image files, or --left-dir and --right-dir for a sequence")
     if args.per_frame and not sequence:
         raise StereocalibError("--per-frame needs sequence mode (--left-dir and --right-dir)")
+    if (args.viz or args.cloud) and sequence:
+        raise StereocalibError("--viz and --cloud draw one pair: give LEFT RIGHT, not a sequence")
+    from stereocalib.atomic import check_writable
+
+    for option, path in (("--out", args.out), ("--per-frame", args.per_frame), ("--viz", args.viz),
+                         ("--cloud", args.cloud)):  # fmt: skip
+        if path is None or (option == "--out" and args.format == "ros"):  # ros: a folder of left/right.yaml
+            continue
+        check_writable(Path(path))  # before any work: a bad output path is a one-line error, not a late one
 
     from stereocalib.inference.known import known_from_file, merge_known, parse_known
 
@@ -208,6 +246,8 @@ def run(args) -> int:
     else:
         for warning in result.warnings:
             print(f"stereocalib predict: warning: {warning}", file=sys.stderr)
+    if args.viz or args.cloud:
+        write_pictures(left, right, result, args.viz, args.cloud)
     if args.strict and result.warnings:
         print(f"stereocalib predict: --strict: {len(result.warnings)} warning(s); exit code 3", file=sys.stderr)
         return 3
