@@ -116,7 +116,7 @@ def fit_ground(
     min_inlier_ratio: float = 0.3,
     max_height: float = 10.0,
     max_sigma_pitch_deg: float = 2.0,
-    max_residual: float = 0.25,
+    max_residual: float = 0.75,
     correlated_pixels: float = 25.0,
     seed: int = 0,
 ) -> GroundEstimate:
