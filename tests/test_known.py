@@ -128,3 +128,19 @@ def test_kitti_height_from_the_published_intrinsics_and_baseline(frame, capsys):
         0.5323, abs=1e-4
     )
     assert out["extrinsic"]["z"] == pytest.approx(1.65, abs=0.05) and out["diagnostics"]["refine"]["used"]
+
+
+def test_square_pixels_fuses_fx_and_fy_and_centred_fixes_the_principal_point(example):
+    files, truth, cal = example
+    plain = cal.predict(files["left"], files["right"])
+    square = cal.predict(files["left"], files["right"], square_pixels=True, centred=True)
+    rig, s = plain.rig, plain.sigma
+    w_fx, w_fy = s["fx"] ** -2, s["fy"] ** -2
+    assert square.rig.fx == square.rig.fy == pytest.approx((w_fx * rig.fx + w_fy * rig.fy) / (w_fx + w_fy))
+    assert square.sigma["fx"] == pytest.approx((w_fx + w_fy) ** -0.5)
+    assert square.sigma["fx"] < min(s["fx"], s["fy"])
+    assert (square.rig.u0, square.rig.v0) == (447 / 2, 223 / 2) and square.sigma["u0"] == 0.0
+    assert square.diagnostics["source"]["u0"] == "centred"
+    # A known fx wins over the fused one.
+    known = cal.predict(files["left"], files["right"], square_pixels=True, known={"fx": 350.0, "fy": 350.0})
+    assert known.rig.fx == known.rig.fy == 350.0

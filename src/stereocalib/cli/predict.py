@@ -82,6 +82,8 @@ def register(sub) -> None:
     p.add_argument(
         "--no-refine", action="store_true", help="with --known/--calib: the network and the known values only"
     )
+    p.add_argument("--square-pixels", action="store_true", help="fx = fy: one focal length from both estimates")
+    p.add_argument("--centred", action="store_true", help="the principal point at the image centre, (W-1)/2, (H-1)/2")
     p.add_argument("--strict", action="store_true", help="exit with code 3 if any warning was given")
     p.add_argument(
         "--viz",
@@ -221,13 +223,17 @@ def run(args) -> int:
             on_error=report,
             refine=refine,
             known=known,
+            square_pixels=args.square_pixels,
+            centred=args.centred,
         )
         skipped = sum(f.calibration is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"
         if args.per_frame:
             atomic_write_text(args.per_frame, per_frame_csv(frames))
     else:
-        result = calibrator.predict(left, right, refine=refine, known=known)
+        result = calibrator.predict(
+            left, right, refine=refine, known=known, square_pixels=args.square_pixels, centred=args.centred
+        )
 
     w, h = result.image_size
     text = json.dumps(result.to_json(), indent=2, allow_nan=False)

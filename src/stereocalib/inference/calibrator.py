@@ -90,6 +90,28 @@ def with_known(estimate: Calibration, known: Mapping[str, float]) -> Calibration
     return estimate.replace(rig=rig, sigma=sigma, diagnostics={**estimate.diagnostics, "source": source})
 
 
+def constrained(estimate: Calibration, square_pixels: bool = False, centred: bool = False) -> Calibration:
+    """The estimate under the constraints users state: ``square_pixels`` fuses the network's fx and fy into one
+    focal length (inverse-variance mean of the two estimates of it; known values win); ``centred`` puts the
+    principal point at the image centre ((W - 1) / 2, (H - 1) / 2) exactly, sigma 0."""
+    rig, sigma = estimate.rig, dict(estimate.sigma)
+    source = dict(estimate.diagnostics.get("source", {}))
+    if square_pixels:
+        from stereocalib.core.fusion import fuse_many
+
+        fused, fused_sigma = fuse_many([{"f": rig.fx}, {"f": rig.fy}], [{"f": sigma["fx"]}, {"f": sigma["fy"]}])
+        rig = rig.replace(fx=fused["f"], fy=fused["f"])
+        sigma.update(fx=fused_sigma["f"], fy=fused_sigma["f"])
+        if "known" not in (source.get("fx"), source.get("fy")):
+            source.update(fx="network (square pixels)", fy="network (square pixels)")
+    if centred:
+        w, h = estimate.image_size
+        rig = rig.replace(u0=(w - 1) / 2.0, v0=(h - 1) / 2.0)
+        sigma.update(u0=0.0, v0=0.0)
+        source.update(u0="centred", v0="centred")
+    return estimate.replace(rig=rig, sigma=sigma, diagnostics={**estimate.diagnostics, "source": source})
+
+
 def refined(left: np.ndarray, right: np.ndarray, estimate: Calibration) -> Calibration:
     """A network estimate refined by the pair's geometry (:func:`stereocalib.refine.refine`) with its sigmas as
     the prior's; the fit goes to ``diagnostics["refine"]``, its warnings to the result's warnings."""
@@ -307,7 +329,14 @@ class Calibrator:
         return results
 
     def predict(
-        self, left: Any, right: Any, refine: bool = False, known: Mapping[str, float] | None = None
+        self,
+        left: Any,
+        right: Any,
+        refine: bool = False,
+        known: Mapping[str, float] | None = None,
+        *,
+        square_pixels: bool = False,
+        centred: bool = False,
     ) -> Calibration:
         """Calibrate one rectified pair: paths, PIL images, numpy (H, W, 3) uint8 or float [0, 1] arrays, or torch
         (3, H, W) tensors in [0, 1], of equal size.
@@ -321,6 +350,8 @@ class Calibrator:
         They come back exactly with sigma 0 and are the geometry's prior: known fx and v0 make pitch, roll and the
         height/baseline ratio observable from the ground plane, a known baseline fixes the height and vice versa.
         ``diagnostics["source"]`` says where each parameter came from (known, network, ground plane + network).
+        ``square_pixels`` (fx = fy, one focal length from both of the network's estimates) and ``centred`` (the
+        principal point at the image centre) constrain the estimate before the geometry uses it.
         """
         from stereocalib.inference.checks import estimate_warnings, pair_warnings
 
@@ -330,7 +361,7 @@ class Calibrator:
         check_pair(a, b, what)
         estimate = self.predict_batch([(a, b)])[0]
         found, facts = pair_warnings(a, b)
-        estimate = with_known(estimate, known)
+        estimate = with_known(constrained(estimate, square_pixels, centred), known)
         found += estimate_warnings(self, estimate)
         estimate = estimate.replace(warnings=tuple(found)).with_diagnostics(checks=facts)
         if not refine:
@@ -375,6 +406,7 @@ class Calibrator:
         on_error: Callable[[str, str], None] | None = None,
         refine: bool = False,
         known: Mapping[str, float] | None = None,
+        **constraints: bool,
     ) -> tuple[Calibration, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused Calibration, one FrameEstimate per pair).
 
@@ -383,7 +415,7 @@ class Calibrator:
         usable frame) is skipped and reported through ``on_error(name, message)``; if none is usable, a
         StereocalibError. The fused result's ``diagnostics["frames"]`` counts the frames used; the fusion is
         described in :mod:`stereocalib.inference.uncertainty`. ``refine``: each frame is refined by its own
-        geometry before fusing (see :meth:`predict`).
+        geometry before fusing; ``known`` and ``constraints`` (square_pixels, centred) as in :meth:`predict`.
         """
         from tqdm import tqdm
 
@@ -395,7 +427,7 @@ class Calibrator:
         for index, item in enumerate(tqdm(items, disable=not progress, file=sys.stderr, unit="pair", desc="predict")):
             name, left, right = item if len(item) == 3 else (str(index), *item)
             try:
-                result = self.predict(left, right, refine=refine, known=known)
+                result = self.predict(left, right, refine=refine, known=known, **constraints)
                 if size is None:
                     size = result.image_size
                 elif result.image_size != size:
