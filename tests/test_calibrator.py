@@ -271,3 +271,24 @@ def test_domain_term_adds_in_quadrature_and_does_not_average_away(tiny_checkpoin
         assert result.sigma[name] == pytest.approx(expected, rel=1e-9)
     fused = cal.fuse([result] * 4)
     assert fused.sigma["fx"] >= parts["domain"]["fx"] and fused.sigma["fx"] < result.sigma["fx"] + 1e-9
+
+
+def test_api_conveniences_torch_tensors_bgr_device_and_hub(tmp_path):
+    from stereocalib.cli.demo import example_files
+    from stereocalib.core.images import read_rgb
+
+    files = example_files()
+    left, right = read_rgb(files["left"]), read_rgb(files["right"])
+    cal = Calibrator.load(tta=False)
+    reference = cal.predict(left, right).rig.to_dict()
+    tensors = [torch.from_numpy(x.copy()).permute(2, 0, 1).float() / 255.0 for x in (left, right)]
+    assert cal.predict(*tensors).rig.to_dict() == pytest.approx(reference, rel=1e-9)
+    bgr = cal.predict(left[..., ::-1].copy(), right[..., ::-1].copy(), bgr=True)
+    assert bgr.rig.to_dict() == pytest.approx(reference, rel=1e-9)
+    batch = cal.predict_batch([(left, right), (files["left"], files["right"])])
+    assert [b.rig.to_dict() for b in batch] == [pytest.approx(reference, rel=1e-5)] * 2
+    if not torch.cuda.is_available():
+        with pytest.raises(StereocalibError, match="no CUDA GPU"):
+            Calibrator.load(device="cuda")
+    hub = torch.hub.load(str(Path(__file__).resolve().parents[1]), "calibrator", source="local", tta=False)
+    assert hub.predict(left, right).rig.to_dict() == pytest.approx(reference, rel=1e-9)

@@ -76,9 +76,9 @@ def _jpeg_complete(path: Path) -> bool:
         return b"\xff\xd9" in fh.read()
 
 
-def as_rgb(image: Any, what: str) -> np.ndarray:
-    """A path, PIL image, numpy array (H, W[, 1|3|4], uint8 or float in [0, 1]) or torch tensor (3, H, W) in
-    [0, 1] -> (H, W, 3) uint8 RGB. Floats are rounded to the nearest 8-bit level."""
+def as_rgb(image: Any, what: str, bgr: bool = False) -> np.ndarray:
+    """A path, PIL image, numpy array (H, W[, 1|3|4], uint8 or float in [0, 1]; ``bgr``: in OpenCV's BGR order) or
+    torch tensor (3, H, W) in [0, 1] -> (H, W, 3) uint8 RGB. Floats are rounded to the nearest 8-bit level."""
     if isinstance(image, str | os.PathLike):
         return read_rgb(image)
     if isinstance(image, Image.Image):
@@ -94,6 +94,8 @@ def as_rgb(image: Any, what: str) -> np.ndarray:
     if a.ndim != 3 or a.shape[2] not in (1, 3, 4):
         raise StereocalibError(f"{what}: array of shape {image.shape} is not an image (expected H x W x 3)")
     a = np.repeat(a, 3, axis=2) if a.shape[2] == 1 else a[..., :3]
+    if bgr:
+        a = a[..., ::-1]
     if a.dtype == np.uint8:
         return np.ascontiguousarray(a)
     if np.issubdtype(a.dtype, np.floating) and np.isfinite(a).all() and a.min() >= 0.0 and a.max() <= 1.0:

@@ -169,6 +169,7 @@ class Calibrator:
             source="training-label spread (no validation statistics: an upper bound)",
         )
         self.source = source
+        self.device = torch.device("cpu")
         # The Average method ignores its images: a mirror pass would only move its constant answer (u0 -> the
         # image centre, ty, yaw, roll -> their mirror means), so it has none.
         self.tta = tta and config.arch != "average"
@@ -176,17 +177,31 @@ class Calibrator:
 
     # --- loading -------------------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None, *, tta: bool = True) -> Calibrator:
-        """The shipped model (``path`` None), a shipped-form folder (or its model.json) or a training checkpoint."""
+    def load(cls, path: str | os.PathLike | None = None, *, tta: bool = True, device: str = "cpu") -> Calibrator:
+        """The shipped model (``path`` None), a shipped-form folder (or its model.json) or a training checkpoint;
+        ``device``: where the network runs ("cpu", "cuda", "cuda:1", ...)."""
         if path is None:
             if not (SHIPPED_DIR / META).is_file():
                 raise StereocalibError(NO_SHIPPED_MODEL)
             path = SHIPPED_DIR
         path = Path(path)
         if (path / META).is_file() or path.suffix.lower() in (".json", ".safetensors"):
-            return cls._load_shipped(path if path.is_dir() else path.parent, tta)
-        model, config, info = load_network(path)
-        return cls(model, config, None, str(path), tta, info)
+            calibrator = cls._load_shipped(path if path.is_dir() else path.parent, tta)
+        else:
+            model, config, info = load_network(path)
+            calibrator = cls(model, config, None, str(path), tta, info)
+        return calibrator.to(device)
+
+    def to(self, device: str) -> Calibrator:
+        """Run the network on ``device``; a device this machine lacks is a one-line error."""
+        try:
+            self.device = torch.device(device)
+            if self.device.type == "cuda" and not torch.cuda.is_available():
+                raise StereocalibError(f"device {device!r}: no CUDA GPU is visible here; use device='cpu'")
+            self.model.to(self.device)
+        except (RuntimeError, ValueError) as e:
+            raise StereocalibError(f"device {device!r}: {' '.join(str(e).split())}") from None
+        return self
 
     @classmethod
     def _load_shipped(cls, folder: Path, tta: bool) -> Calibrator:
@@ -248,7 +263,7 @@ class Calibrator:
         B = left.shape[0]
         if self.tta:
             left, right = torch.cat([left, right.flip(-1)]), torch.cat([right, left.flip(-1)])
-        z = self.model(left, right)
+        z = self.model(left.to(self.device), right.to(self.device)).cpu()
         at_net = torch.tensor([self.input_size], dtype=z.dtype).expand(len(z), 2)
         real = self.model.codec.decode(z, at_net).double().numpy()
         values, mirror = np.empty((B, len(self.names))), np.zeros((B, len(self.names)))
@@ -301,15 +316,18 @@ class Calibrator:
             },
         )
 
-    def predict_batch(self, pairs: Sequence[tuple[Any, Any]], batch_size: int = BATCH_SIZE) -> list[Calibration]:
-        """Calibrate many pairs (left, right), each as :meth:`predict` takes them, in batched forward passes.
+    def predict_batch(
+        self, pairs: Sequence[tuple[Any, Any]], batch_size: int = BATCH_SIZE, *, bgr: bool = False
+    ) -> list[Calibration]:
+        """Calibrate many pairs (left, right), each as :meth:`predict` takes them, in batched forward passes;
+        ``bgr``: numpy arrays are in OpenCV's BGR channel order.
 
         Pairs of one size share a pass; the result for a pair does not depend on what else is in the batch
         (eval-mode network) beyond float rounding.
         """
         images = []
         for i, (left, right) in enumerate(pairs):
-            a, b = as_rgb(left, f"pair {i}: left image"), as_rgb(right, f"pair {i}: right image")
+            a, b = as_rgb(left, f"pair {i}: left image", bgr), as_rgb(right, f"pair {i}: right image", bgr)
             what = f"{left} and {right}" if isinstance(left, str | os.PathLike) else f"pair {i}: left and right images"
             check_pair(a, b, what)
             images.append((a, b))
@@ -337,6 +355,7 @@ class Calibrator:
         *,
         square_pixels: bool = False,
         centred: bool = False,
+        bgr: bool = False,
     ) -> Calibration:
         """Calibrate one rectified pair: paths, PIL images, numpy (H, W, 3) uint8 or float [0, 1] arrays, or torch
         (3, H, W) tensors in [0, 1], of equal size.
@@ -351,12 +370,13 @@ class Calibrator:
         height/baseline ratio observable from the ground plane, a known baseline fixes the height and vice versa.
         ``diagnostics["source"]`` says where each parameter came from (known, network, ground plane + network).
         ``square_pixels`` (fx = fy, one focal length from both of the network's estimates) and ``centred`` (the
-        principal point at the image centre) constrain the estimate before the geometry uses it.
+        principal point at the image centre) constrain the estimate before the geometry uses it. ``bgr``: numpy
+        arrays are in OpenCV's BGR order (as ``cv2.imread`` gives them).
         """
         from stereocalib.inference.checks import estimate_warnings, pair_warnings
 
         known = check_known(known or {})
-        a, b = as_rgb(left, "left image"), as_rgb(right, "right image")
+        a, b = as_rgb(left, "left image", bgr), as_rgb(right, "right image", bgr)
         what = f"{left} and {right}" if isinstance(left, str | os.PathLike) else "left and right images"
         check_pair(a, b, what)
         estimate = self.predict_batch([(a, b)])[0]
