@@ -224,7 +224,7 @@ def test_opencv_round_trip_lossless_with_pose_and_size(tmp_path):
     back = opencv.read(path)
     assert_same_rig(CITYSCAPES, back, tol=0.0)
     assert (back.extra["image_width"], back.extra["image_height"]) == (2048, 1024)
-    assert path.read_text().startswith("%YAML:1.0\n")
+    assert path.read_text().startswith("%YAML")  # cv2.FileStorage writes it (1.0 or 1.2 by OpenCV version)
 
 
 def test_opencv_file_is_readable_by_cv2(tmp_path):
@@ -354,7 +354,7 @@ def test_colmap_malformed_names_file_and_field(tmp_path, text, field):
 
 # --- registry ----------------------------------------------------------------------------------------------
 def test_formats_and_unknown_format():
-    assert FORMATS == ("cityscapes", "kitti", "opencv", "colmap")
+    assert FORMATS == ("cityscapes", "kitti", "opencv", "colmap", "kitti-raw", "ros", "kalibr")
     with pytest.raises(StereocalibError, match="cityscapes, kitti, opencv, colmap"):
         dumps_calibration(CITYSCAPES, "tum")
 
@@ -370,6 +370,9 @@ def test_registry_round_trip_and_guess_from_content(tmp_path, format):
         "opencv": RIG_FIELDS,
         "kitti": ("fx", "fy", "u0", "v0", "baseline"),
         "colmap": ("fx", "fy", "u0", "v0"),
+        "kitti-raw": ("fx", "fy", "u0", "v0", "baseline"),
+        "ros": ("fx", "fy", "u0", "v0", "baseline"),
+        "kalibr": ("fx", "fy", "u0", "v0", "baseline"),
     }[format]
     assert_same_rig(CITYSCAPES, back, fields=held)
     assert dumps_calibration(back, format, width=2048, height=1024) == path.read_text()

@@ -16,23 +16,26 @@ millimetres from camera 0, not part of the rig model) are kept, converted to met
 a consistent P.
 
 Write: P_l = K [I | t_l] (t_l = 0 when unknown), P_r[0,3] = P_l[0,3] - fx * baseline, P_r[1:,3] from
-``right_yz`` (0 when unknown). Only the two cameras of the rig are written (a four-camera file cannot be
-made up from one stereo pair). Numbers use Python's shortest round-trip repr, so round trips are exact.
+``right_yz`` (0 when unknown). All four cameras are written, since readers such as pykitti load P0..P3 (or
+P_rect_00..P_rect_03): the rig's pair ``cameras`` (default (2, 3)) as above, and the other pair as the same
+rectified pair without offsets (even camera = left: K [I | 0]; odd camera = right: K [I | (-baseline, 0, 0)]),
+which is also KITTI's own cameras 0 and 1. The raw layout (``calib_cam_to_cam.txt``) writes per camera
+``S_rect_0i: W H`` (when the image size is known), ``R_rect_0i`` (the identity: the pair is rectified) and
+``P_rect_0i``. Reading prefers cameras (2, 3) when present, so a written file reads back as the rig. Numbers
+use Python's shortest round-trip repr, so round trips are exact.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 
-from stereocalib.atomic import atomic_write_text
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import STEREO
 from stereocalib.errors import StereocalibError
-from stereocalib.io import image_size, parse_numbers, read_text
+from stereocalib.io import image_size, parse_numbers, read_text, write_text
 
 STYLES = ("odometry", "raw")
 _K_TOLERANCE = 1e-9  # relative; rectified P matrices of one file share K exactly in KITTI's files
@@ -109,12 +112,13 @@ def read(path: str | os.PathLike, cameras: tuple[int, int] | None = None) -> Ste
     return loads(read_text(path), str(path), cameras)
 
 
-def projections(rig: StereoRig) -> tuple[np.ndarray, np.ndarray]:
-    """The rectified 3x4 projections (P_left, P_right) of ``rig`` as KITTI writes them (see module doc)."""
+def projections(rig: StereoRig, offsets: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The rectified 3x4 projections (P_left, P_right) of ``rig`` as KITTI writes them (see module doc);
+    ``offsets=False`` leaves out the cameras' offsets from camera 0 (``extra["kitti_offset_m"]``)."""
     missing = [k for k in STEREO if not math.isfinite(getattr(rig, k))]
     if missing:
         raise StereocalibError(f"cannot write a KITTI calib file: unknown {', '.join(missing)}")
-    offsets = rig.extra.get("kitti_offset_m", {})
+    offsets = rig.extra.get("kitti_offset_m", {}) if offsets else {}
     tl = np.asarray(offsets.get("left_xyz", (0.0, 0.0, 0.0)), dtype=np.float64)
     ty_r, tz_r = offsets.get("right_yz", (0.0, 0.0))
     k = rig.intrinsic_matrix()
@@ -131,19 +135,28 @@ def dumps(
     width: int | None = None,
     height: int | None = None,
 ) -> str:
-    """KITTI calib text: ``style="odometry"`` (``P2: ..``) or ``"raw"`` (``P_rect_02: ..`` plus ``S_rect_02``
-    when the image size is known)."""
+    """KITTI calib text for cameras 0..3: ``style="odometry"`` (``P0: ..`` to ``P3: ..``) or ``"raw"``
+    (``S_rect_0i`` when the image size is known, ``R_rect_0i``, ``P_rect_0i``); ``cameras`` = (left, right)
+    the pair that carries the rig's offsets (see the module doc)."""
     if style not in STYLES:
         raise StereocalibError(f"unknown KITTI style {style!r}; valid styles: {', '.join(STYLES)}")
+    left, right = (int(c) for c in cameras)
+    if left == right or not {left, right} <= set(range(4)):
+        raise StereocalibError(f"KITTI cameras must be two of 0, 1, 2, 3, got {tuple(cameras)}")
     width, height = image_size(rig, width, height)
+    pair = dict(zip((left, right), projections(rig)))
+    plain = projections(rig, offsets=False)
     lines = []
-    for camera, p in zip(cameras, projections(rig)):
-        if style == "raw" and width is not None and height is not None:
-            lines.append(f"S_rect_0{camera}: {float(width)!r} {float(height)!r}")
+    for camera in range(4):
+        p = pair.get(camera, plain[camera % 2])
+        if style == "raw":
+            if width is not None and height is not None:
+                lines.append(f"S_rect_0{camera}: {float(width)!r} {float(height)!r}")
+            lines.append(f"R_rect_0{camera}: " + " ".join(repr(float(x)) for x in np.eye(3).ravel()))
         lines.append(f"{_key(style, camera)}: " + " ".join(repr(float(x)) for x in p.ravel()))
     return "\n".join(lines) + "\n"
 
 
 def write(rig: StereoRig, path: str | os.PathLike, **kw) -> None:
     """Write ``rig`` atomically as KITTI calib text (options as :func:`dumps`)."""
-    atomic_write_text(Path(path), dumps(rig, **kw))
+    write_text(path, dumps(rig, **kw))

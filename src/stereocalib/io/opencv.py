@@ -1,19 +1,30 @@
-"""OpenCV FileStorage YAML (``%YAML:1.0``, ``!!opencv-matrix`` nodes), readable by ``cv2.FileStorage``.
+"""OpenCV FileStorage YAML, written and read by ``cv2.FileStorage``.
 
-Written keys: ``image_width``/``image_height`` (px, when known); ``camera_matrix`` (K of the rectified left
-camera, 3x3) and ``distortion_coefficients`` (1x5 zeros: the rig is rectified); ``R`` (3x3) and ``T`` (3x1)
-of the right camera relative to the left as ``cv2.stereoCalibrate`` defines them (X_right = R X_left + T,
-OpenCV's optical frame x right, y down, z forward, metres): R = I and T = [-baseline, 0, 0] for a rectified
-rig; and the left camera's mount pose in the vehicle frame (docs/design.md section 1) under ``mount_x_m``,
-``mount_y_m``, ``mount_z_m``, ``mount_pitch_rad``, ``mount_yaw_rad``, ``mount_roll_rad``. Unknown values are
-written as ``.Nan``. Numbers use Python's shortest round-trip repr, so round trips are exact.
+Written (by ``cv2.FileStorage`` itself, through a memory buffer, then atomically to the file) for the rectified
+pair, in the names ``cv2.stereoCalibrate`` and ``cv2.stereoRectify`` use (OpenCV's optical frame x right, y down,
+z forward; metres; pixel centres at integer coordinates, as here):
+
+- ``image_width``, ``image_height`` (px, when known);
+- ``K1`` = ``K2`` (K of the rectified left camera, 3x3), ``D1`` = ``D2`` (1x5 zeros: the rig is rectified);
+- ``R`` (3x3) and ``T`` (3x1) of the right camera relative to the left (X_right = R X_left + T): R = I and
+  T = [-baseline, 0, 0];
+- ``R1`` = ``R2`` = I, ``P1`` = [K | 0], ``P2`` = [K | (-fx baseline, 0, 0)^T] and the 4x4 reprojection matrix
+  ``Q`` = [[1, 0, 0, -u0], [0, fx/fy, 0, -v0 fx/fy], [0, 0, 0, fx], [0, 0, 1/baseline, 0]], so that
+  ``cv2.reprojectImageTo3D`` gives depth fx baseline / d. With square pixels (fx = fy) these are what
+  ``cv2.stereoRectify(K1, D1, K2, D2, (w, h), R, T)`` returns (it gives a square-pixel camera fy, fy, so for
+  fx != fy it describes another, resampled camera; then P1 and Q here stay those of the rig itself);
+- ``camera_matrix`` and ``distortion_coefficients`` (= K1, D1: the names of the files written before);
+- the left camera's mount pose in the vehicle frame (docs/design.md section 1) under ``mount_x_m``,
+  ``mount_y_m``, ``mount_z_m``, ``mount_pitch_rad``, ``mount_yaw_rad``, ``mount_roll_rad``.
+
+Unknown values are ``.Nan``. OpenCV writes doubles with 17 significant digits, so round trips are exact.
 
 Reading goes through ``cv2.FileStorage`` (so OpenCV's XML and JSON files work too) and also accepts the
 names of OpenCV's stereo samples: K from ``camera_matrix``, ``K1``, ``M1`` or ``cameraMatrix``; distortion
 from ``distortion_coefficients``, ``D1``, ``distCoeffs`` or ``dist_coeffs`` (must be zero); or, when the
 rectified projections ``P1`` and ``P2`` of ``cv2.stereoRectify`` are present, those (baseline =
-(P1[0,3] - P2[0,3]) / P1[0,0]). T is taken to be in metres. A file without T gives baseline NaN; one
-without the mount keys gives a NaN pose.
+(P1[0,3] - P2[0,3]) / P1[0,0]; where ``T`` agrees with that to 1e-9, or that is NaN, -T[0] is taken, exactly).
+T is taken to be in metres. A file without T gives baseline NaN; one without the mount keys gives a NaN pose.
 """
 
 from __future__ import annotations
@@ -21,14 +32,12 @@ from __future__ import annotations
 import math
 import os
 import re
-from pathlib import Path
 
 import numpy as np
 
-from stereocalib.atomic import atomic_write_text
 from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
-from stereocalib.io import image_size, read_text
+from stereocalib.io import image_size, read_text, write_text
 
 MOUNT_KEYS = {
     "mount_x_m": "tx",
@@ -43,48 +52,72 @@ DISTORTION_KEYS = ("distortion_coefficients", "D1", "distCoeffs", "dist_coeffs")
 _RECTIFIED_TOLERANCE = 1e-9
 
 
-def _number(x: float) -> str:
-    x = float(x)
-    if math.isnan(x):
-        return ".Nan"
-    if math.isinf(x):
-        return ".Inf" if x > 0 else "-.Inf"
-    return repr(x)
-
-
-def _matrix(name: str, m: np.ndarray) -> str:
-    data = ", ".join(_number(x) for x in np.asarray(m, dtype=np.float64).ravel())
-    rows, cols = m.shape
-    return f"{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {data} ]\n"
+def matrices(rig: StereoRig) -> dict[str, np.ndarray]:
+    """The written OpenCV matrices of ``rig`` (K1, D1, K2, D2, R, T, R1, R2, P1, P2, Q), as the module doc says."""
+    k = rig.intrinsic_matrix()
+    p1 = np.hstack([k, np.zeros((3, 1))])
+    p2 = p1.copy()
+    p2[0, 3] = -rig.fx * rig.baseline
+    with np.errstate(divide="ignore", invalid="ignore"):
+        aspect = np.float64(rig.fx) / np.float64(rig.fy)
+        inverse_baseline = np.float64(1.0) / np.float64(rig.baseline)
+    q = np.array(
+        [
+            [1.0, 0.0, 0.0, -rig.u0],
+            [0.0, aspect, 0.0, -rig.v0 * aspect],
+            [0.0, 0.0, 0.0, rig.fx],
+            [0.0, 0.0, inverse_baseline, 0.0],
+        ]
+    )
+    zeros = np.zeros((1, 5))
+    return {
+        "K1": k,
+        "D1": zeros,
+        "K2": k.copy(),
+        "D2": zeros.copy(),
+        "R": np.eye(3),
+        "T": np.array([[-rig.baseline], [0.0], [0.0]]),
+        "R1": np.eye(3),
+        "R2": np.eye(3),
+        "P1": p1,
+        "P2": p2,
+        "Q": q,
+    }
 
 
 def dumps(rig: StereoRig, width: int | None = None, height: int | None = None) -> str:
-    """The rig as OpenCV FileStorage YAML text (layout in the module doc)."""
+    """The rig as OpenCV FileStorage YAML text, written by ``cv2.FileStorage`` (layout in the module doc)."""
+    import cv2
+
     width, height = image_size(rig, width, height)
-    parts = [
-        "%YAML:1.0\n---\n",
-        "# stereocalib rectified stereo rig. camera_matrix: left camera. R, T: right camera relative to the\n"
-        "# left (X_right = R X_left + T), optical frame x right, y down, z forward, metres.\n",
-    ]
+    fs = cv2.FileStorage("calibration.yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    for line in (
+        "stereocalib rectified stereo rig, in the names of cv2.stereoCalibrate / cv2.stereoRectify.",
+        "K1 = K2: rectified left camera; R, T: right camera relative to the left (X_right = R X_left + T),",
+        "optical frame x right, y down, z forward, metres. P1, P2, Q: the rectified projections and",
+        "the reprojection matrix (as cv2.stereoRectify gives them for square pixels).",
+    ):
+        fs.writeComment(line)
     if width is not None:
-        parts.append(f"image_width: {width}\n")
+        fs.write("image_width", int(width))
     if height is not None:
-        parts.append(f"image_height: {height}\n")
-    parts += [
-        _matrix("camera_matrix", rig.intrinsic_matrix()),
-        _matrix("distortion_coefficients", np.zeros((1, 5))),
-        _matrix("R", np.eye(3)),
-        _matrix("T", np.array([[-rig.baseline], [0.0], [0.0]])),
-        "# Mount pose of the left camera in the vehicle frame (x forward, y left, z up), metres and radians;\n"
-        "# vehicle-from-camera rotation Rz(yaw) Ry(pitch) Rx(roll), positive pitch tilts the axis down.\n",
-    ]
-    parts += [f"{key}: {_number(getattr(rig, name))}\n" for key, name in MOUNT_KEYS.items()]
-    return "".join(parts)
+        fs.write("image_height", int(height))
+    written = matrices(rig)
+    for name, m in written.items():
+        fs.write(name, m)
+    fs.writeComment("The same K and distortion under the names stereocalib wrote before.")
+    fs.write("camera_matrix", written["K1"])
+    fs.write("distortion_coefficients", written["D1"])
+    fs.writeComment("Mount pose of the left camera in the vehicle frame (x forward, y left, z up), metres, radians;")
+    fs.writeComment("vehicle-from-camera rotation Rz(yaw) Ry(pitch) Rx(roll), positive pitch tilts the axis down.")
+    for key, name in MOUNT_KEYS.items():
+        fs.write(key, float(getattr(rig, name)))
+    return fs.releaseAndGetString()
 
 
 def write(rig: StereoRig, path: str | os.PathLike, **kw) -> None:
     """Write ``rig`` atomically as OpenCV YAML (options as :func:`dumps`)."""
-    atomic_write_text(Path(path), dumps(rig, **kw))
+    write_text(path, dumps(rig, **kw))
 
 
 def _open(text: str, source: str):
@@ -130,7 +163,7 @@ def _scalar(fs, name: str, source: str) -> float:
 
 
 def _rectified_projections(p1: np.ndarray, p2: np.ndarray, source: str) -> dict[str, float]:
-    same = np.allclose(p1[:, :3], p2[:, :3], rtol=_RECTIFIED_TOLERANCE, atol=0.0)
+    same = np.allclose(p1[:, :3], p2[:, :3], rtol=_RECTIFIED_TOLERANCE, atol=0.0, equal_nan=True)
     if not same or p2[1, 3] != 0 or p2[2, 3] != 0:
         raise StereocalibError(
             f"{source}: fields 'P1' and 'P2' are not a horizontal rectified pair with one K "
@@ -168,6 +201,10 @@ def loads(text: str, source: str = "OpenCV YAML") -> StereoRig:
         p2 = _mat(fs, ("P2",), (3, 4), source)
         if p1 is not None and p2 is not None:
             values = _rectified_projections(p1, p2, source)
+            t = _mat(fs, ("T",), None, source)
+            from_p = values["baseline"]
+            if t is not None and t.size == 3 and (math.isnan(from_p) or math.isclose(-t.flat[0], from_p, rel_tol=1e-9)):
+                values["baseline"] = -float(t.flat[0])  # metres as written, not through fx (unknown fx: T alone)
         else:
             values = _intrinsics_and_pair(fs, source)
         values.update({name: _scalar(fs, key, source) for key, name in MOUNT_KEYS.items()})
