@@ -11,7 +11,7 @@ PIP = bash -o pipefail -c '"$$0" "$$@" 2>&1 | { grep -v "is ignored" || true; }'
 $(STAMP): pyproject.toml requirements-pin.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(PIP) -r requirements-pin.txt
-	$(PIP) -c requirements-pin.txt -e '.[train,bench,onnx,pretrained,test]'
+	$(PIP) -c requirements-pin.txt -e '.[train,bench,onnx,pretrained,demo,test]'
 	touch $(STAMP)
 
 venv: $(STAMP)

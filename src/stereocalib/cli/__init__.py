@@ -15,7 +15,7 @@ from stereocalib._version import __version__
 from stereocalib.errors import StereocalibError
 
 #: Subcommands in help order; each is the module ``stereocalib.cli.<name>``.
-SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export")
+SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export", "serve")
 
 
 class OneLineParser(argparse.ArgumentParser):
