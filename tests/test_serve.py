@@ -5,14 +5,13 @@ A real server runs in a subprocess on 127.0.0.1 at a free port for the module, a
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
-import os
-import socket
 import subprocess
 import sys
-import time
 import urllib.request
+from pathlib import Path
 
 import pytest
 
@@ -22,57 +21,22 @@ gradio_client = pytest.importorskip("gradio_client")
 from stereocalib.cli.demo import example_files  # noqa: E402
 
 HOST = "127.0.0.1"
-START_TIMEOUT_S = 120
+#: The screenshot script owns the one "start stereocalib serve and wait for it" routine; the tests reuse it.
+SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "make_serve_screenshot.py"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return s.getsockname()[1]
-
-
-def quiet_env(tmp) -> dict[str, str]:
-    return {**os.environ, "GRADIO_ANALYTICS_ENABLED": "False", "GRADIO_TEMP_DIR": str(tmp), "NO_PROXY": HOST}
+def _script():
+    spec = importlib.util.spec_from_file_location("make_serve_screenshot", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """`stereocalib serve` on a free port; its URL. Shut down at the end of the module."""
-    port = free_port()
-    tmp = tmp_path_factory.mktemp("gradio")
-    log = open(tmp / "serve.log", "w+")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "stereocalib", "serve", "--host", HOST, "--port", str(port)],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=quiet_env(tmp),
-    )
-    url = f"http://{HOST}:{port}/"
-    try:
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
-            if proc.poll() is not None:
-                log.seek(0)
-                pytest.fail(f"stereocalib serve exited with {proc.returncode}:\n{log.read()}")
-            try:
-                with urllib.request.urlopen(url + "config", timeout=5) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if time.monotonic() > deadline:
-                log.seek(0)
-                pytest.fail(f"stereocalib serve did not answer within {START_TIMEOUT_S} s:\n{log.read()}")
-            time.sleep(0.5)
+def server():
+    """`stereocalib serve` on a free port of 127.0.0.1; its URL. Shut down at the end of the module."""
+    with _script().serve(timeout=120) as url:
         yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=20)
-        log.close()
 
 
 @pytest.fixture(scope="module")
