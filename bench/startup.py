@@ -21,8 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from stereocalib.assets import example_files
 from stereocalib.atomic import atomic_write_text
-from stereocalib.cli.demo import example_files
 
 OUT = Path(__file__).resolve().parent / "results" / "startup"
 

@@ -15,8 +15,8 @@ import pytest
 import tomllib
 from PIL import Image
 
+from stereocalib.assets import example_files
 from stereocalib.cli import main
-from stereocalib.cli.demo import example_files
 from stereocalib.inference.calibrator import SHIPPED_DIR, Calibrator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +32,7 @@ LAYERS = {
 #: Peer imports allowed inside layer 6, in one direction only (no cycles): importer -> imported.
 PEERS = {("datasets", "synth"), ("training", "datasets"), ("training", "synth"), ("evaluation", "datasets"),
          ("evaluation", "synth"), ("benchmark", "evaluation"), ("benchmark", "synth"), ("benchmark", "training"),
-         ("__main__", "cli"), ("atomic", "errors")}  # fmt: skip
+         ("__main__", "cli"), ("atomic", "errors"), ("web", "viz")}  # fmt: skip
 
 BLOCKER = """
 import importlib.abc, sys

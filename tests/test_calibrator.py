@@ -274,7 +274,7 @@ def test_domain_term_adds_in_quadrature_and_does_not_average_away(tiny_checkpoin
 
 
 def test_api_conveniences_torch_tensors_bgr_device_and_hub(tmp_path):
-    from stereocalib.cli.demo import example_files
+    from stereocalib.assets import example_files
     from stereocalib.core.images import read_rgb
 
     files = example_files()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from stereocalib.assets import example_files
 from stereocalib.cli import main
-from stereocalib.cli.demo import example_files
 from stereocalib.core.images import read_rgb
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.inference.checks import pair_warnings

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from stereocalib.assets import example_files
 from stereocalib.cli import main
-from stereocalib.cli.demo import example_files
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.inference.known import check_known, merge_known, parse_known

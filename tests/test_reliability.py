@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from stereocalib.assets import example_files
 from stereocalib.cli import main
-from stereocalib.cli.demo import example_files
 from stereocalib.synth.writer import pair_paths, write_dataset
 from test_calibrator import make_checkpoint
 

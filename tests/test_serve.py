@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("gradio")
 gradio_client = pytest.importorskip("gradio_client")
 
-from stereocalib.cli.demo import example_files  # noqa: E402
+from stereocalib.assets import example_files  # noqa: E402
 
 HOST = "127.0.0.1"
 #: The screenshot script owns the one "start stereocalib serve and wait for it" routine; the tests reuse it.

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from stereocalib import viz
+from stereocalib.assets import example_files
 from stereocalib.cli import main
-from stereocalib.cli.demo import example_files
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.images import read_rgb
 from stereocalib.inference.calibration import Calibration

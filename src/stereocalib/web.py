@@ -258,7 +258,7 @@ def calibrate_page(left: Any, right: Any, known_text: str | None, refine: bool, 
 def build_app(calibrator=None) -> gr.Blocks:
     """The gradio page and its ``/calibrate`` endpoint; ``calibrator``: a loaded Calibrator (default: the shipped
     model, loaded once on the first request)."""
-    from stereocalib.cli.demo import example_files
+    from stereocalib.assets import example_files
 
     example = example_files()
 
@@ -353,7 +353,7 @@ def build_app(calibrator=None) -> gr.Blocks:
 
 def allowed_paths() -> list[str]:
     """Folders the server may serve files from: the bundled example's."""
-    from stereocalib.cli.demo import example_files
+    from stereocalib.assets import example_files
 
     return [str(Path(example_files()["left"]).parent)]
 

@@ -9,18 +9,9 @@ from __future__ import annotations
 
 import math
 import sys
-from importlib import resources
 
+from stereocalib.assets import example_files
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
-
-
-def example_files() -> dict[str, str]:
-    """Paths of the bundled example: left.png, right.png and its true camera.json."""
-    root = resources.files("stereocalib.assets").joinpath("example")
-    return {
-        name: str(root.joinpath(f"{name}.{ext}"))
-        for name, ext in (("left", "png"), ("right", "png"), ("camera", "json"))
-    }
 
 
 def register(sub) -> None:
