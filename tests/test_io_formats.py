@@ -177,7 +177,25 @@ def test_kitti_write_rule_without_offsets():
 def test_kitti_round_trip(rig, style):
     back = kitti.loads(kitti.dumps(rig, style=style))
     assert_same_rig(rig, back, fields=("fx", "fy", "u0", "v0", "baseline"))
-    assert math.isnan(back.pitch)
+    if style == "odometry":  # the mount pose travels in our marked Tr line (vehicle -> cam0)
+        assert back.to_dict() == pytest.approx(rig.to_dict(), rel=1e-9, abs=1e-9)
+    else:
+        assert math.isnan(back.pitch)
+
+
+def test_kitti_tr_maps_vehicle_points_into_the_left_camera():
+    """Our Tr: a vehicle-frame point -> the left camera's optical frame, whose projection by P0 is the rig's."""
+    rig = StereoRig(fx=700, fy=690, u0=600, v0=180, baseline=0.54, tx=1.2, ty=0.3, tz=1.65, pitch=0.03, yaw=-0.02,
+                    roll=0.01)  # fmt: skip
+    fields = kitti.parse_fields(kitti.dumps(rig))
+    tr = np.array([float(x) for x in fields["Tr"]]).reshape(3, 4)
+    p0 = np.array([float(x) for x in fields["P0"]]).reshape(3, 4)
+    point = np.array([12.0, -1.5, 0.2, 1.0])
+    uvw = p0 @ np.append(tr @ point, 1.0)
+    u, v, _ = rig.vehicle_to_pixel(*point[:3])
+    assert uvw[:2] / uvw[2] == pytest.approx([u, v], rel=1e-9)
+    # KITTI's own Tr (Velodyne -> cam0, no mark) is never read as a mount pose.
+    assert math.isnan(kitti.loads(KITTI_ODOMETRY_2011_09_26 + "Tr: " + " ".join(["0"] * 12) + "\n").tz)
 
 
 def test_kitti_round_trip_of_a_resized_read_rig():
@@ -375,7 +393,15 @@ def test_registry_round_trip_and_guess_from_content(tmp_path, format):
         "kalibr": ("fx", "fy", "u0", "v0", "baseline"),
     }[format]
     assert_same_rig(CITYSCAPES, back, fields=held)
-    assert dumps_calibration(back, format, width=2048, height=1024) == path.read_text()
+    again = dumps_calibration(back, format, width=2048, height=1024)
+    if format == "kitti":  # the pose goes through Tr and back through Euler angles: equal to rounding
+        numbers = [[float(x) for x in line.split()[1:]] for line in again.splitlines() if "Tr_frame" not in line]
+        original = [
+            [float(x) for x in line.split()[1:]] for line in path.read_text().splitlines() if "Tr_frame" not in line
+        ]
+        assert all(a == pytest.approx(b, rel=1e-12, abs=1e-12) for a, b in zip(numbers, original))
+    else:
+        assert again == path.read_text()
     assert [p.name for p in tmp_path.iterdir()] == ["calib.txt"]  # atomic write left no temporary file
 
 

@@ -484,3 +484,20 @@ def test_module_writers_report_unwritable_places_too(module):
     with pytest.raises(StereocalibError, match="cannot write") as info:
         module.write(SQUARE, Path("/proc/stereocalib-no-such-folder/calib.txt"), width=W, height=H)
     one_line(info)
+
+
+def test_pykitti_reads_our_odometry_calib(tmp_path):
+    """pykitti (what KITTI users load calib.txt with) reads the P0..P3 + Tr file: K, both baselines, Tr."""
+    pykitti = pytest.importorskip("pykitti")
+    from stereocalib.io import kitti
+
+    rig = StereoRig(fx=718.856, fy=718.856, u0=607.19, v0=185.22, baseline=0.5372, tx=1.1, ty=0.3, tz=1.65,
+                    pitch=0.02, yaw=0.0, roll=0.0)  # fmt: skip
+    sequence = tmp_path / "sequences" / "00"
+    sequence.mkdir(parents=True)
+    kitti.write(rig, sequence / "calib.txt")
+    (sequence / "times.txt").write_text("0.0\n")
+    calib = pykitti.odometry(str(tmp_path), "00").calib
+    assert np.allclose(calib.K_cam0, rig.intrinsic_matrix()) and np.allclose(calib.K_cam2, rig.intrinsic_matrix())
+    assert calib.b_gray == pytest.approx(rig.baseline) and calib.b_rgb == pytest.approx(rig.baseline)
+    assert np.allclose(calib.T_cam0_velo[:3], kitti.cam0_from_vehicle(rig))

@@ -64,3 +64,15 @@ def test_predict_viz_and_cloud_write_their_files(tmp_path, capsys):
     assert read_rgb(png).shape == (224, 448, 3) and ply.stat().st_size > 1000
     assert main(["predict", files["left"], files["right"], "--viz", str(tmp_path)]) == 2  # a folder: one line
     assert "is a folder" in capsys.readouterr().err
+
+
+def test_plyfile_reads_the_cloud(example, tmp_path):
+    """plyfile (a standard PLY reader, as Open3D and MeshLab are) reads our binary cloud."""
+    plyfile = pytest.importorskip("plyfile")
+    left, right, truth, _ = example
+    points, colours = viz.point_cloud(left, right, truth)
+    viz.write_ply(tmp_path / "c.ply", points, colours)
+    vertex = plyfile.PlyData.read(str(tmp_path / "c.ply"))["vertex"]
+    assert vertex.count == len(points)
+    assert np.array_equal(np.stack([vertex["x"], vertex["y"], vertex["z"]], 1), points)
+    assert np.array_equal(np.stack([vertex["red"], vertex["green"], vertex["blue"]], 1), colours)

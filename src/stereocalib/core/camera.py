@@ -44,6 +44,16 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+#: Our camera frame (x forward, y left, z up) -> the optical frame of OpenCV, KITTI, ROS (x right, y down, z forward).
+OPTICAL_FROM_CAMERA = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def euler_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
+    """(pitch, yaw, roll) in rad of a rotation R = Rz(yaw) Ry(pitch) Rx(roll) (the inverse of StereoRig.rotation)."""
+    pitch = -math.asin(float(np.clip(R[2, 0], -1.0, 1.0)))
+    return pitch, math.atan2(float(R[1, 0]), float(R[0, 0])), math.atan2(float(R[2, 1]), float(R[2, 2]))
+
+
 def hfov(fx, width):
     """Horizontal field of view 2 atan(W / 2 fx) in radians (fx, W in px; numpy arrays or floats).
 

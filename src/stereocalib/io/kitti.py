@@ -32,7 +32,7 @@ import os
 
 import numpy as np
 
-from stereocalib.core.camera import StereoRig
+from stereocalib.core.camera import OPTICAL_FROM_CAMERA, StereoRig, euler_from_rotation
 from stereocalib.core.params import STEREO
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, parse_numbers, read_text, write_text
@@ -104,7 +104,14 @@ def loads(text: str, source: str = "KITTI calib", cameras: tuple[int, int] | Non
     if size_key in fields:
         w, h = parse_numbers(fields[size_key], source, size_key, 2)
         extra.update(image_width=int(w), image_height=int(h))
-    return StereoRig(fx=fx, fy=fy, u0=u0, v0=v0, baseline=(pl[0, 3] - pr[0, 3]) / fx, extra=extra)
+    pose = {}
+    if fields.get("Tr_frame") == [TR_FRAME] and "Tr" in fields:
+        tr = np.array(parse_numbers(fields["Tr"], source, "Tr", 12)).reshape(3, 4)
+        rotation = tr[:, :3].T @ OPTICAL_FROM_CAMERA  # R = (M R^T)^T M
+        position = -tr[:, :3].T @ tr[:, 3]
+        pitch, yaw, roll = euler_from_rotation(rotation)
+        pose = dict(zip(("tx", "ty", "tz"), (float(x) for x in position)), pitch=pitch, yaw=yaw, roll=roll)
+    return StereoRig(fx=fx, fy=fy, u0=u0, v0=v0, baseline=(pl[0, 3] - pr[0, 3]) / fx, extra=extra, **pose)
 
 
 def read(path: str | os.PathLike, cameras: tuple[int, int] | None = None) -> StereoRig:
@@ -154,7 +161,23 @@ def dumps(
                 lines.append(f"S_rect_0{camera}: {float(width)!r} {float(height)!r}")
             lines.append(f"R_rect_0{camera}: " + " ".join(repr(float(x)) for x in np.eye(3).ravel()))
         lines.append(f"{_key(style, camera)}: " + " ".join(repr(float(x)) for x in p.ravel()))
+    if style == "odometry" and all(math.isfinite(getattr(rig, k)) for k in ("tx", "ty", "tz", "pitch")):
+        lines.append("Tr: " + " ".join(repr(float(x)) for x in cam0_from_vehicle(rig).ravel()))
+        lines.append(f"Tr_frame: {TR_FRAME}")  # not numbers: pykitti and KITTI's own readers skip the line
     return "\n".join(lines) + "\n"
+
+
+#: The value of the ``Tr_frame`` line that marks our ``Tr`` as vehicle-to-camera (KITTI's maps its Velodyne).
+TR_FRAME = "stereocalib-vehicle"
+
+
+def cam0_from_vehicle(rig: StereoRig) -> np.ndarray:
+    """The 3x4 transform from the vehicle frame (x forward, y left, z up; metres, origin on the ground) to the left
+    camera's optical frame: what the odometry layout's ``Tr`` line holds when we write it, marked by a
+    ``Tr_frame: stereocalib-vehicle`` line. KITTI's own ``Tr`` maps its Velodyne frame instead, so ``read`` takes the
+    mount pose from ``Tr`` only when that mark is there."""
+    rotation = OPTICAL_FROM_CAMERA @ rig.rotation().T
+    return np.hstack([rotation, -(rotation @ rig.translation())[:, None]])
 
 
 def write(rig: StereoRig, path: str | os.PathLike, **kw) -> None:

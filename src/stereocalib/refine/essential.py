@@ -16,17 +16,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from stereocalib.core.camera import StereoRig
+from stereocalib.core.camera import OPTICAL_FROM_CAMERA, StereoRig, euler_from_rotation
 from stereocalib.refine.stereo import as_uint8
 
-#: Camera frame (forward, left, up) -> OpenCV optical frame (right, down, forward).
-M = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-
-
-def euler_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
-    """(pitch, yaw, roll) in rad of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    pitch = -math.asin(float(np.clip(R[2, 0], -1.0, 1.0)))
-    return pitch, math.atan2(float(R[1, 0]), float(R[0, 0])), math.atan2(float(R[2, 1]), float(R[2, 2]))
+M = OPTICAL_FROM_CAMERA
 
 
 @dataclass(frozen=True)
