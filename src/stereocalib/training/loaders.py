@@ -75,7 +75,9 @@ def seed_of(*parts: int) -> int:
 class EpochSampler(Sampler):
     """The training order: a permutation drawn from (seed, epoch) alone, so a resumed run sees the same order as
     an uninterrupted one (Lightning calls :meth:`set_epoch` at the start of every epoch). It yields *virtual*
-    indices epoch * n + i, which :class:`EpochSeeded` maps back, seeding each sample's augmentation from them."""
+    indices epoch * n + i, which :class:`EpochSeeded` maps back, seeding each sample's augmentation from them.
+    Under DDP each rank takes its shard of that one permutation (the trainer turns Lightning's own distributed
+    sampler off, which would not pass the epoch on)."""
 
     def __init__(self, n: int, seed: int) -> None:
         self.n, self.seed, self.epoch = int(n), int(seed), 0
@@ -83,11 +85,22 @@ class EpochSampler(Sampler):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
+    @staticmethod
+    def _shard() -> tuple[int, int]:
+        """(rank, world size) of a distributed (DDP) run, else (0, 1): each rank takes every world-th sample."""
+        import torch.distributed as dist
+
+        if dist.is_available() and dist.is_initialized():
+            return dist.get_rank(), dist.get_world_size()
+        return 0, 1
+
     def __len__(self) -> int:
-        return self.n
+        return self.n // self._shard()[1]
 
     def __iter__(self):
+        rank, world = self._shard()
         order = torch.randperm(self.n, generator=torch.Generator().manual_seed(seed_of(self.seed, self.epoch)))
+        order = order[rank : (self.n // world) * world : world]  # equal shards of one permutation
         return iter((self.epoch * self.n + order).tolist())
 
 

@@ -55,7 +55,7 @@ class CalibrationModule(L.LightningModule):
         z = self.model(batch["left"], batch["right"])
         total, terms = self.model.loss(z, batch)
         B = z.shape[0]
-        self.log("train/loss", total, on_step=True, on_epoch=True, prog_bar=True, batch_size=B)
+        self.log("train/loss", total, on_step=True, on_epoch=True, prog_bar=True, batch_size=B, sync_dist=True)
         for name, value in zip(self.model.names, terms):
             self.log(f"train_term/{name}", value, on_step=False, on_epoch=True, batch_size=B, sync_dist=True)
         return total

@@ -169,6 +169,7 @@ def train(
         enable_model_summary=progress,
         log_every_n_steps=min(50, datamodule.steps_per_epoch()),
         plugins=[atomic_checkpoint_io()],
+        use_distributed_sampler=False,  # EpochSampler shards itself (and must see set_epoch)
     )
     trainer.fit(module, datamodule=datamodule, ckpt_path=str(out / "last.ckpt") if resume else None)
     summary: dict[str, Any] = {
