@@ -327,9 +327,8 @@ def test_ddp_on_two_cpu_processes_matches_one_process(train_data, tmp_path):
         subprocess.run(cmd, check=True, capture_output=True, timeout=600)
         ckpt = torch.load(out / "last.ckpt", map_location="cpu", weights_only=False)
         assert ckpt["global_step"] == 18  # 3 epochs x 6 steps of 8 pairs in all, whatever the process count
-        return float(
-            ckpt["callbacks"][next(k for k in ckpt["callbacks"] if k.startswith("ModelCheckpoint"))]["best_model_score"]
-        )
+        best = next(k for k in ckpt["callbacks"] if k.startswith("ModelCheckpoint") and "val/error" in k)
+        return float(ckpt["callbacks"][best]["best_model_score"])
 
     one = run(tmp_path / "one", "--batch-size", "8")
     two = run(tmp_path / "two", "--batch-size", "4", "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp")
