@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -88,3 +89,30 @@ def test_real_kitti_pairs_with_their_calibration_have_no_warning():
         result = cal.predict(KITTI / "image_2" / f"{frame}.png", KITTI / "image_3" / f"{frame}.png", known=known,
                              refine=True)  # fmt: skip
         assert result.warnings == (), result.warnings
+
+
+def test_rectification_health_measures_the_residual_rotation(pair):
+    from stereocalib.inference.checks import rectification_health
+    from stereocalib.io import cityscapes
+
+    truth = cityscapes.read(example_files()["camera"])
+    args = (truth.fx, truth.u0, truth.v0)
+    clean, warnings = rectification_health([pair], *args)
+    assert clean["rotation_deg"] < 0.05 and warnings == []
+    shifted, warnings = rectification_health([(pair[0], np.roll(pair[1], 1, axis=0))], *args)
+    assert shifted["tilt_deg"] == pytest.approx(-math.degrees(1 / truth.fx), rel=0.2) and warnings  # 1 px = 0.16 deg
+    right = np.asarray(Image.fromarray(pair[1]).rotate(0.3, resample=Image.BICUBIC, center=(truth.u0, truth.v0)))
+    rotated, warnings = rectification_health([(pair[0], right)], *args)
+    # ORB locates keypoints to about a pixel: a 0.3 deg roll (at most 1.2 px at this width) reads as 0.2-0.3 deg.
+    assert 0.15 < abs(rotated["roll_deg"]) < 0.35 and abs(rotated["tilt_deg"]) < 0.05 and "drifted" in warnings[0]
+
+
+def test_a_sequence_reports_its_rectification_health(pair):
+    left, right = pair
+    fused, frames = Calibrator.load().predict_sequence([(left, right), (left, right)], progress=False)
+    assert (
+        fused.diagnostics["rectification"]["frames"] == 2 and fused.diagnostics["rectification"]["rotation_deg"] < 0.05
+    )
+    drifted = np.roll(right, 1, axis=0)
+    fused, _ = Calibrator.load().predict_sequence([(left, drifted), (left, drifted)], progress=False)
+    assert any("rectification has drifted" in w for w in fused.warnings)

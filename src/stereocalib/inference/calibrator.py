@@ -466,7 +466,23 @@ class Calibrator:
             raise StereocalibError(
                 f"none of the {len(frames)} frames of the sequence is usable (first problem: {frames[0].error})"
             )
-        return with_known(self.fuse(good), check_known(known or {})), frames
+        fused = with_known(self.fuse(good), check_known(known or {}))
+        return self._with_rectification_health(fused, items, frames), frames
+
+    #: Frames (evenly spaced) whose matches measure a sequence's rectification health.
+    HEALTH_FRAMES = 50
+
+    def _with_rectification_health(self, fused: Calibration, items: list, frames: list) -> Calibration:
+        """The fused result with ``diagnostics["rectification"]`` (the residual rotation between the cameras over
+        the usable frames, :func:`stereocalib.inference.checks.rectification_health`) and its warning."""
+        from stereocalib.inference.checks import rectification_health
+
+        usable = [item for item, f in zip(items, frames) if f.calibration is not None]
+        step = max(1, len(usable) // self.HEALTH_FRAMES)
+        pairs = ((as_rgb(i[-2], "left image"), as_rgb(i[-1], "right image")) for i in usable[::step])
+        rig = fused.rig
+        report, found = rectification_health(pairs, rig.fx, rig.u0, rig.v0)
+        return fused.replace(warnings=fused.warnings + tuple(found)).with_diagnostics(rectification=report)
 
     # --- validation statistics -----------------------------------------------------------------------------
     def measure(self, samples: Iterable[tuple[Any, Any, dict[str, float], Any]], progress: bool = False):

@@ -7,6 +7,9 @@ Before estimating (:func:`pair_warnings`, from the images alone):
   that is not rectified (matches differ vertically; the median |dy| is reported).
 After estimating (:func:`estimate_warnings`): a network answer outside the range its training labels spanned, and
 a network whose pass on the mirrored pair disagrees strongly with its plain pass.
+
+Rectification health of a sequence (:func:`rectification_health`): the residual rotation between the two cameras,
+from the vertical offsets of feature matches pooled over its frames — what a rig whose calibration drifted shows.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ SWAPPED_FRACTION = 0.7
 #: large images (ORB keypoints from coarse pyramid levels are located to about a pixel of theirs).
 MAX_VERTICAL_PX = 1.0
 MAX_VERTICAL_PER_WIDTH = 1e-3
+#: Residual rotation between the cameras (degrees) above which a sequence's rectification is reported as drifted.
+MAX_RESIDUAL_ROTATION_DEG = 0.1
 #: Training labels' spread: an answer further than this many standard deviations from their mean is out of range.
 OUT_OF_RANGE_STD = 3.5
 #: Mirror disagreement, in units of the validation sigma, that flags an unstable answer.
@@ -37,8 +42,9 @@ def _grey(rgb: np.ndarray) -> np.ndarray:
     return (rgb[..., :3].astype(np.float32) @ np.float32([0.299, 0.587, 0.114])).astype(np.float32)
 
 
-def match_offsets(left: np.ndarray, right: np.ndarray, features: int = 2000) -> np.ndarray:
-    """(dx, dy) = left - right of cross-checked ORB matches between two uint8 RGB images, (N, 2) px."""
+def match_offsets(left: np.ndarray, right: np.ndarray, features: int = 2000, return_points: bool = False):
+    """(dx, dy) = left - right of cross-checked ORB matches between two uint8 RGB images, (N, 2) px; with
+    ``return_points`` also their left-image positions (N, 2): (points, offsets)."""
     import cv2
 
     a, b = (np.clip(_grey(x), 0, 255).astype(np.uint8) for x in (left, right))
@@ -46,9 +52,12 @@ def match_offsets(left: np.ndarray, right: np.ndarray, features: int = 2000) -> 
     ka, da = orb.detectAndCompute(a, None)
     kb, db = orb.detectAndCompute(b, None)
     if da is None or db is None or len(ka) < 2 or len(kb) < 2:
-        return np.zeros((0, 2))
+        return (np.zeros((0, 2)), np.zeros((0, 2))) if return_points else np.zeros((0, 2))
     matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(da, db)
-    return np.array([np.subtract(ka[m.queryIdx].pt, kb[m.trainIdx].pt) for m in matches]).reshape(-1, 2)
+    offsets = np.array([np.subtract(ka[m.queryIdx].pt, kb[m.trainIdx].pt) for m in matches]).reshape(-1, 2)
+    if not return_points:
+        return offsets
+    return np.array([ka[m.queryIdx].pt for m in matches]).reshape(-1, 2), offsets
 
 
 def pair_warnings(left: np.ndarray, right: np.ndarray) -> tuple[list[str], dict[str, float]]:
@@ -129,3 +138,55 @@ def estimate_warnings(calibrator, calibration) -> list[str]:
                 "validation sigma): an unstable answer"
             )
     return out
+
+
+def vertical_offset_rotation(points: np.ndarray, offsets: np.ndarray, fx: float, u0: float, v0: float):
+    """Residual rotation of the right camera from matches: left pixels (N, 2) and offsets left - right (N, 2).
+
+    For a small rotation of one camera of a rectified pair, the vertical offset of a match is, to first order,
+    dy = f * tilt + roll * (u - u0) (tilt about the cameras' horizontal axis, roll about the optical axis; yaw only
+    moves matches horizontally, where disparity hides it). A robust least-squares fit (Huber, scale from the median
+    absolute residual) gives (tilt, roll) in radians and the robust spread (1.4826 MAD) of what it leaves, in px.
+    """
+    dy = offsets[:, 1]
+    A = np.stack([np.full(len(dy), float(fx)), points[:, 0] - u0], 1)
+    weights = np.ones(len(dy))
+    for _ in range(10):
+        coef, *_ = np.linalg.lstsq(A * weights[:, None], dy * weights, rcond=None)
+        residual = dy - A @ coef
+        scale = max(1.4826 * float(np.median(np.abs(residual))), 0.05)
+        weights = np.sqrt(np.minimum(1.0, 1.345 * scale / np.maximum(np.abs(residual), 1e-12)))
+    return float(coef[0]), float(coef[1]), float(1.4826 * np.median(np.abs(residual)))
+
+
+def rectification_health(pairs, fx: float, u0: float, v0: float) -> tuple[dict, list[str]]:
+    """The residual rotation between the cameras over a sequence's (left, right) uint8 pairs, and its warning.
+
+    Matches of every frame are pooled (ORB, cross-checked, plausibly stereo). Returns ({tilt_deg, roll_deg,
+    rotation_deg, residual_px, matches, frames}, warnings): a warning when the rotation exceeds
+    :data:`MAX_RESIDUAL_ROTATION_DEG` (the rig's rectification no longer holds: recalibrate or re-rectify).
+    """
+    points, offsets, frames = [], [], 0
+    for left, right in pairs:
+        H, W = left.shape[:2]
+        found = match_offsets(left, right, return_points=True)
+        keep = (np.abs(found[1][:, 1]) < H / 4) & (np.abs(found[1][:, 0]) < W / 3) if len(found[1]) else []
+        if len(found[1]):
+            points.append(found[0][keep])
+            offsets.append(found[1][keep])
+        frames += 1
+    matches = int(sum(len(o) for o in offsets))
+    if matches < MIN_MATCHES:
+        return {"matches": matches, "frames": frames}, []
+    tilt, roll, residual = vertical_offset_rotation(np.concatenate(points), np.concatenate(offsets), fx, u0, v0)
+    rotation = math.degrees(math.hypot(tilt, roll))
+    report = {"tilt_deg": math.degrees(tilt), "roll_deg": math.degrees(roll), "rotation_deg": rotation,
+              "residual_px": residual, "matches": matches, "frames": frames}  # fmt: skip
+    warnings = []
+    if rotation > MAX_RESIDUAL_ROTATION_DEG:
+        warnings.append(
+            f"rectification has drifted: the right camera is rotated {rotation:.2f} deg from rectified (tilt "
+            f"{math.degrees(tilt):+.2f}, roll {math.degrees(roll):+.2f} deg, from {matches} matches over {frames} "
+            "frames); re-rectify the pair or recalibrate the rig"
+        )
+    return report, warnings
