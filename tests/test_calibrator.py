@@ -292,3 +292,14 @@ def test_api_conveniences_torch_tensors_bgr_device_and_hub(tmp_path):
             Calibrator.load(device="cuda")
     hub = torch.hub.load(str(Path(__file__).resolve().parents[1]), "calibrator", source="local", tta=False)
     assert hub.predict(left, right).rig.to_dict() == pytest.approx(reference, rel=1e-9)
+
+
+def test_focal_length_interval_is_log_normal_and_positive():
+    from stereocalib.inference.calibration import Calibration
+
+    rig = StereoRig(fx=389.0, fy=400.0, u0=224.0, v0=112.0, baseline=0.4)
+    wide = Calibration(rig, sigma={"fx": 389.0 * math.sinh(1.1), "u0": 5.0, "baseline": 0.1}, image_size=(448, 224))
+    lo, hi = wide.interval("fx")
+    assert lo == pytest.approx(389.0 * math.exp(-1.1)) and hi == pytest.approx(389.0 * math.exp(1.1)) and lo > 0
+    assert wide.interval("u0") == (219.0, 229.0) and wide.interval("baseline") == pytest.approx((0.3, 0.5))
+    assert wide.to_json()["uncertainty_interval"]["fx"] == pytest.approx([lo, hi])

@@ -109,7 +109,9 @@ def summary(result, what: str) -> str:
         unit = "deg" if name in ANGLES else UNITS[name]
         scale = math.degrees(1.0) if name in ANGLES else 1.0
         sigma_text = f"{sigma * scale:.4g}" if math.isfinite(sigma) else "-"
-        lines.append(f"  {name:<10}{value * scale:>12.4f}{sigma_text:>12} {unit}")
+        lo, hi = (x * scale for x in result.interval(name))
+        band = f"  [{lo:.4g}, {hi:.4g}]" if math.isfinite(sigma) and name in ("fx", "fy") else ""
+        lines.append(f"  {name:<10}{value * scale:>12.4f}{sigma_text:>12} {unit}{band}")
     lines.append(f"  {'hfov':<10}{result.hfov_deg:>12.4f}{'':>12} deg")
     lines.append(f"  1-sigma from: {result.diagnostics.get('uncertainty_source')}; see `stereocalib predict --help`")
     fit = result.diagnostics.get("refine")

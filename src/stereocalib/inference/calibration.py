@@ -69,6 +69,16 @@ class Calibration:
         """Horizontal field of view of the rig at :attr:`image_size`, degrees."""
         return math.degrees(self.rig.hfov(self.image_size[0]))
 
+    def interval(self, name: str) -> tuple[float, float]:
+        """The 1-sigma interval of a parameter. fx and fy are log-normal in the network's quantities (their sigma is
+        fx sinh(s) for a log sigma s), so theirs is [fx e^-s, fx e^s] with s = asinh(sigma / fx), which stays
+        positive however wide; every other parameter's is value +- sigma."""
+        value, sigma = getattr(self.rig, name), self.sigma.get(name, math.nan)
+        if name in ("fx", "fy") and value > 0 and math.isfinite(sigma):
+            s = math.asinh(sigma / value)
+            return value * math.exp(-s), value * math.exp(s)
+        return value - sigma, value + sigma
+
     def values(self) -> dict[str, float]:
         """Every estimated output by name: the rig fields, ``disparity`` and the point's X, Y, Z (NaN unknown)."""
         return {**self.rig.to_dict(), "disparity": self.disparity, **dict(zip(POINT, self.point))}
@@ -80,14 +90,16 @@ class Calibration:
         return self.replace(diagnostics={**self.diagnostics, **entries})
 
     def to_json(self) -> dict[str, Any]:
-        """A Cityscapes camera JSON (extrinsic, intrinsic) plus hfov_deg, uncertainty, image_size, disparity,
-        warnings and diagnostics; unknown values are null."""
+        """A Cityscapes camera JSON (extrinsic, intrinsic) plus hfov_deg, uncertainty (1-sigma), uncertainty_interval
+        (the 1-sigma interval, see :meth:`interval`), image_size, disparity, warnings and diagnostics; unknown values
+        are null."""
         from stereocalib.io import cityscapes
 
         out = cityscapes.to_dict(self.rig)
         out.update(
             hfov_deg=self.hfov_deg,
             uncertainty={k: v for k, v in self.sigma.items() if k in RIG_FIELDS},
+            uncertainty_interval={k: list(self.interval(k)) for k in RIG_FIELDS if k in self.sigma},
             image_size={"width": self.image_size[0], "height": self.image_size[1]},
             disparity=self.disparity,
             warnings=list(self.warnings),
