@@ -1,0 +1,637 @@
+"""Self-calibration of a rectified stereo rig from its own motion over a drive (docs/design.md section 6.3).
+
+Why it works: triangulating with a wrong focal length stretches depth (Z = fx b / d while X and Y scale with
+1 / d only), so the structure seen in two frames can no longer be moved rigidly onto itself once the rig
+rotates between them. A turn makes fx, u0 and v0 observable; a straight drive leaves fx almost free.
+
+Observations, from OpenCV SIFT: in each frame, left and right keypoints matched on the same row (the pair is
+rectified; disparity d = u_left - u_right > 0); between frames i and j, the stereo-matched left keypoints matched
+by descriptor and kept by a fundamental-matrix RANSAC, which needs no intrinsics. A point seen in both views of
+both frames gives eight image coordinates.
+
+Model, with the baseline as the unit of length (translations are in baselines; metric scale comes later from a
+known or estimated baseline): a point's parameters are its left position (u, v) and disparity d in frame i, so in
+frame i's optical frame X = (u - u0) / d, Y = (v - v0) / (a d), Z = fx / d with a = fy / fx; frame j sees
+R X + t. The unknowns are the shared intrinsics (fx, a, u0, v0), one motion (rotation vector, t) per frame pair
+and three parameters per point. Prior values (the network's, with its sigmas) enter as residuals
+(value - prior) / sigma; known values are held fixed; the aspect a has a prior of 1 +- ``ASPECT_SIGMA`` (square
+pixels) unless fy is known or pixels are declared square (a = 1 exactly).
+
+Solver: :func:`scipy.optimize.least_squares` (trust-region reflective, Huber loss, sparse finite-difference
+Jacobian from the known sparsity: about 13 residual evaluations per Jacobian whatever the number of points).
+It is already a dependency of the core install, handles a few tens of thousands of unknowns in seconds, and gives
+the Jacobian for the covariance; pycolmap's bundle adjuster has no stereo-disparity residual and pyceres would
+add a compiled dependency for the same result. The covariance of the intrinsics is the corresponding block of
+(J^T J)^-1 (measurement noise estimated from the residuals). How much of it the motion supplies — the
+observability — is the data-only information: its sigma per intrinsic (``data_sigma``), compared with the prior's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+#: SIFT keypoints per image.
+FEATURES = 3000
+#: Lowe's ratio for descriptor matches.
+RATIO = 0.8
+#: A stereo match's rows may differ by this much (px) on a rectified pair.
+MAX_ROW_DIFFERENCE_PX = 1.5
+#: Smallest disparity (px) of a point used: nearer to infinity, depth says nothing.
+MIN_DISPARITY_PX = 0.5
+#: Frames i + 1 ... i + MAX_GAP are the candidates to pair with frame i.
+MAX_GAP = 4
+#: Matches (four views each) a frame pair needs to be used; pairs with more keep a random ``MAX_POINTS`` of them.
+MIN_PAIR_POINTS = 30
+MAX_POINTS = 400
+#: Frame pairs the bundle adjustment needs.
+MIN_PAIRS = 3
+#: Prior sigma of the aspect fy / fx (square pixels, to a fraction of a percent on real sensors).
+ASPECT_SIGMA = 0.005
+#: A parameter counts as constrained by the motion when its data-only sigma is below this fraction of the prior's
+#: and below ``MAX_DATA_SIGMA`` (fx: relative to fx; u0, v0: relative to the image width). Weaker information is
+#: not used: along a nearly degenerate direction the cost is flat far beyond its local curvature (a straight
+#: drive's fx), so a linearised sigma would promise what the drive does not hold.
+CONSTRAINED_FRACTION = 0.5
+MAX_DATA_SIGMA = 0.02
+#: Largest rotation between paired frames (deg) below which the drive is too straight for any intrinsic: without a
+#: turn, a principal-point shift is nearly a rotation of the camera frame, as a focal-length change is nearly a
+#: rescaling of the translations, and an estimate along those directions follows the noise and the prior's error.
+MIN_ROTATION_DEG = 2.0
+#: Huber threshold of the adjustment, in noise sigmas.
+HUBER = 2.0
+#: Residuals beyond this many noise sigmas are outliers (dropped before the final solve).
+OUTLIER_SIGMAS = 5.0
+#: Focal lengths tried to initialise the adjustment: prior fx times these factors.
+FOCAL_GRID = np.geomspace(0.4, 2.5, 29)
+
+INTRINSICS = ("fx", "aspect", "u0", "v0")
+
+
+@dataclass
+class StereoFeatures:
+    """Stereo-matched keypoints of one frame: left (u, v), right (u, v) [px], SIFT descriptors of the left ones."""
+
+    left: np.ndarray
+    right: np.ndarray
+    descriptors: np.ndarray
+
+    @property
+    def disparity(self) -> np.ndarray:
+        return self.left[:, 0] - self.right[:, 0]
+
+
+@dataclass
+class FramePair:
+    """Points seen in both views of frames i and j: (N, 4) arrays [u_left, v_left, u_right, v_right] in each."""
+
+    i: int
+    j: int
+    first: np.ndarray
+    second: np.ndarray
+    rotation_deg: float = math.nan
+
+
+@dataclass
+class SelfCalibration:
+    """The intrinsics a drive gives. values / sigma: fx, fy, u0, v0 [px] (posterior: motion and prior together);
+    data_sigma: what the motion alone pins them to (inf when it does not); constrained: data_sigma below half the
+    prior's; warnings: one line each; diagnostics: pairs, points, rotations, residual and timing."""
+
+    values: dict[str, float]
+    sigma: dict[str, float]
+    data_sigma: dict[str, float]
+    constrained: dict[str, bool]
+    warnings: list[str] = field(default_factory=list)
+    diagnostics: dict = field(default_factory=dict)
+
+
+def grey(image: np.ndarray) -> np.ndarray:
+    """uint8 grey image of an HxW or HxWx3 uint8 array."""
+    image = np.asarray(image)
+    if image.ndim == 3:
+        return cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
+    return image
+
+
+def _sift(image: np.ndarray, features: int) -> tuple[np.ndarray, np.ndarray]:
+    keypoints, descriptors = cv2.SIFT_create(nfeatures=features).detectAndCompute(grey(image), None)
+    if descriptors is None or len(keypoints) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
+    return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
+
+
+def _ratio_matches(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M, 2) index pairs of mutual nearest neighbours between descriptor sets that pass the ratio test."""
+    if len(a) < 2 or len(b) < 2:
+        return np.zeros((0, 2), int)
+    matcher = cv2.BFMatcher(cv2.NORM_L2)
+    forward = matcher.knnMatch(a, b, k=2)
+    backward = {m.queryIdx: m.trainIdx for m in matcher.match(b, a)}
+    pairs = [
+        (m[0].queryIdx, m[0].trainIdx)
+        for m in forward
+        if len(m) == 2 and m[0].distance < RATIO * m[1].distance and backward.get(m[0].trainIdx) == m[0].queryIdx
+    ]
+    return np.array(pairs, dtype=int).reshape(-1, 2)
+
+
+def stereo_features(left: np.ndarray, right: np.ndarray, features: int = FEATURES) -> StereoFeatures:
+    """SIFT keypoints of a rectified pair matched left to right on the same row with positive disparity."""
+    pl, dl = _sift(left, features)
+    pr, dr = _sift(right, features)
+    m = _ratio_matches(dl, dr)
+    if len(m):
+        a, b = pl[m[:, 0]], pr[m[:, 1]]
+        keep = (np.abs(a[:, 1] - b[:, 1]) <= MAX_ROW_DIFFERENCE_PX) & (a[:, 0] - b[:, 0] >= MIN_DISPARITY_PX)
+        m = m[keep]
+    return StereoFeatures(pl[m[:, 0]], pr[m[:, 1]], dl[m[:, 0]])
+
+
+def match_frames(a: StereoFeatures, b: StereoFeatures, i: int = 0, j: int = 1) -> FramePair | None:
+    """The points two frames share (descriptor matches kept by a fundamental-matrix RANSAC, 1 px), or None if
+    fewer than ``MIN_PAIR_POINTS``."""
+    m = _ratio_matches(a.descriptors, b.descriptors)
+    if len(m) < MIN_PAIR_POINTS:
+        return None
+    pa, pb = a.left[m[:, 0]], b.left[m[:, 1]]
+    # A pure translation with nothing moving leaves F degenerate only for coplanar points; the street never is.
+    F, mask = cv2.findFundamentalMat(pa, pb, cv2.FM_RANSAC, 1.0, 0.999)
+    if F is None or mask is None:
+        return None
+    keep = mask.ravel().astype(bool)
+    if keep.sum() < MIN_PAIR_POINTS:
+        return None
+    m = m[keep]
+    first = np.hstack([a.left[m[:, 0]], a.right[m[:, 0]]])
+    second = np.hstack([b.left[m[:, 1]], b.right[m[:, 1]]])
+    return FramePair(i, j, first, second)
+
+
+# --- the model -----------------------------------------------------------------------------------------------
+def rotation_matrices(rotvecs: np.ndarray) -> np.ndarray:
+    """(P, 3) rotation vectors [rad] -> (P, 3, 3) rotation matrices (Rodrigues)."""
+    theta = np.linalg.norm(rotvecs, axis=1)
+    small = theta < 1e-12
+    k = rotvecs / np.where(small, 1.0, theta)[:, None]
+    K = np.zeros((len(rotvecs), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
+    return np.eye(3)[None] + s * K + (1 - c) * (K @ K)
+
+
+def project_pair(intrinsics, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
+    """Predicted observations of points (u, v, d in frame i) in frames i and j: two (N, 4) arrays
+    [u_left, v_left, u_right, v_right]. intrinsics: (fx, aspect, u0, v0); motions: (P, 6) rotation vector and
+    translation [baselines] from frame i's optical frame to frame j's."""
+    fx, aspect, u0, v0 = intrinsics
+    u, v, d = points.T
+    X = np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
+    R = rotation_matrices(motions[:, :3])[pair_index]
+    Xj = np.einsum("nab,nb->na", R, X) + motions[pair_index, 3:]
+    z = np.where(np.abs(Xj[:, 2]) < 1e-9, 1e-9, Xj[:, 2])
+    uj, vj, dj = fx * Xj[:, 0] / z + u0, aspect * fx * Xj[:, 1] / z + v0, fx / z
+    return np.stack([u, v, u - d, v], axis=1), np.stack([uj, vj, uj - dj, vj], axis=1)
+
+
+@dataclass
+class _Problem:
+    """The stacked observations of the frame pairs, which intrinsics are free, and their priors.
+
+    The unknowns x = [free intrinsics (k), motions (P x 6), points (N x 3: u, v, d in frame i)]."""
+
+    first: np.ndarray  # (N, 4) observations in frame i
+    second: np.ndarray  # (N, 4) observations in frame j
+    pair_index: np.ndarray  # (N,) which pair each point belongs to
+    n_pairs: int
+    free: list[str]  # intrinsics optimised, in INTRINSICS order
+    fixed: dict[str, float]
+    prior: dict[str, tuple[float, float]]  # name -> (value, sigma) for free intrinsics with a prior
+
+    @property
+    def k(self) -> int:
+        return len(self.free)
+
+    def split(self, x: np.ndarray):
+        values = dict(self.fixed)
+        values.update(zip(self.free, x[: self.k]))
+        motions = x[self.k : self.k + 6 * self.n_pairs].reshape(-1, 6)
+        points = x[self.k + 6 * self.n_pairs :].reshape(-1, 3)
+        return tuple(values[n] for n in INTRINSICS), motions, points
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """(N, 8) data residuals [px]: predicted minus observed, frame i then frame j."""
+        intrinsics, motions, points = self.split(x)
+        a, b = project_pair(intrinsics, motions, points, self.pair_index)
+        return np.hstack([a - self.first, b - self.second])
+
+    def prior_residuals(self, x: np.ndarray) -> np.ndarray:
+        values = dict(zip(self.free, x[: self.k]))
+        return np.array([(values[n] - m) / s for n, (m, s) in self.prior.items()])
+
+    def jacobians(self, x: np.ndarray):
+        """Central-difference Jacobians of the (N, 8) residuals: (N, 8, k + 6) for [intrinsics, own motion] and
+        (N, 8, 3) for the own point. A point's residuals depend only on its own point and its pair's motion, so
+        one pair of evaluations per column kind covers every point or pair at once. Central differences keep the
+        exact degeneracies exact (e.g. fx and the translations on a straight drive) to about 1e-10."""
+        k, P = self.k, self.n_pairs
+
+        def derivative(columns: slice | int, h) -> np.ndarray:
+            up, down = x.copy(), x.copy()
+            up[columns] += h
+            down[columns] -= h
+            step = 2 * (h[:, None] if np.ndim(h) else h)
+            return (self.residuals(up) - self.residuals(down)) / step
+
+        camera = np.empty((len(self.first), 8, k + 6))
+        point = np.empty((len(self.first), 8, 3))
+        for c in range(k):
+            camera[:, :, c] = derivative(c, 1e-5 * max(abs(x[c]), 1.0))
+        for c in range(6):
+            camera[:, :, k + c] = derivative(slice(k + c, k + 6 * P, 6), 1e-5)
+        pts = x[k + 6 * P :].reshape(-1, 3)
+        for c in range(3):
+            point[:, :, c] = derivative(slice(k + 6 * P + c, None, 3), 1e-5 * np.maximum(np.abs(pts[:, c]), 1.0))
+        return camera, point
+
+    def pair_starts(self) -> np.ndarray:
+        """Index of each pair's first point (points are stored pair by pair)."""
+        return np.searchsorted(self.pair_index, np.arange(self.n_pairs))
+
+
+def _huber_weights(r: np.ndarray, delta: float) -> np.ndarray:
+    a = np.abs(r)
+    return np.where(a <= delta, 1.0, delta / np.maximum(a, 1e-300))
+
+
+def _huber_cost(r: np.ndarray, delta: float) -> float:
+    a = np.abs(r)
+    return float(np.sum(np.where(a <= delta, 0.5 * a**2, delta * (a - 0.5 * delta))))
+
+
+def _per_pair(problem: _Problem, values: np.ndarray) -> np.ndarray:
+    """Sums of per-point arrays (N, ...) over each pair's points -> (P, ...); zero for a pair without points."""
+    starts = problem.pair_starts()
+    counts = np.diff(np.append(starts, len(values)))
+    sums = np.add.reduceat(values, np.minimum(starts, max(len(values) - 1, 0)), axis=0)
+    sums[counts == 0] = 0.0
+    return sums
+
+
+@dataclass
+class _Normal:
+    """Gauss-Newton normal equations, per point and per pair. A point's camera block is [intrinsics (k), its pair's
+    motion (6)]; ``camera_hessian`` and ``camera_gradient`` are those blocks summed over each pair's points
+    (P, k + 6, k + 6) and (P, k + 6); the prior's terms are ``prior_hessian`` (k, k) and ``prior_gradient``."""
+
+    camera_hessian: np.ndarray
+    camera_gradient: np.ndarray
+    prior_hessian: np.ndarray
+    prior_gradient: np.ndarray
+    point_hessian: np.ndarray  # (N, 3, 3)
+    point_gradient: np.ndarray  # (N, 3)
+    cross: np.ndarray  # (N, 3, k + 6)
+
+
+def _normal_equations(problem: _Problem, x: np.ndarray, residuals_px: np.ndarray, noise_px: float) -> _Normal:
+    """Normal equations of the Huber cost of residuals / noise (IRLS weights), prior included."""
+    camera, point = (j / noise_px for j in problem.jacobians(x))
+    r = residuals_px / noise_px
+    w = _huber_weights(r, HUBER)
+    point_w = np.swapaxes(point * w[:, :, None], 1, 2)  # (N, 3, 8)
+    camera_w = np.swapaxes(camera * w[:, :, None], 1, 2)  # (N, k + 6, 8)
+    k = problem.k
+    prior_hessian, prior_gradient = np.zeros((k, k)), np.zeros(k)
+    pr = problem.prior_residuals(x)
+    for row, (name, (_, sigma)) in enumerate(problem.prior.items()):
+        c = problem.free.index(name)
+        prior_hessian[c, c] += 1.0 / sigma**2
+        prior_gradient[c] += pr[row] / sigma
+    return _Normal(
+        camera_hessian=_per_pair(problem, camera_w @ camera),
+        camera_gradient=_per_pair(problem, (camera_w @ r[:, :, None])[:, :, 0]),
+        prior_hessian=prior_hessian,
+        prior_gradient=prior_gradient,
+        point_hessian=point_w @ point,
+        point_gradient=(point_w @ r[:, :, None])[:, :, 0],
+        cross=point_w @ camera,
+    )
+
+
+def _reduced(problem: _Problem, normal: _Normal, damping: float):
+    """The system with points and motions eliminated: (S, g) over the free intrinsics, S dθ = -g, with Marquardt
+    damping on every diagonal; and the back-substitution terms (point Hessian inverses, per-pair motion blocks)."""
+    k = problem.k
+    eye3 = np.eye(3)
+    Hpp = normal.point_hessian * (1 + damping * eye3) + 1e-12 * eye3
+    Hpp_inv = np.linalg.inv(Hpp)
+    T = Hpp_inv @ normal.cross  # (N, 3, k + 6)
+    Hc = normal.camera_hessian - _per_pair(problem, np.swapaxes(normal.cross, 1, 2) @ T)
+    gc = normal.camera_gradient - _per_pair(problem, (np.swapaxes(T, 1, 2) @ normal.point_gradient[:, :, None])[..., 0])
+    diagonal = np.einsum("pii->pi", normal.camera_hessian)
+    Hc = Hc + damping * diagonal[:, :, None] * np.eye(k + 6)
+    A = Hc[:, :k, :k].sum(axis=0) + normal.prior_hessian * (1 + damping)
+    B = Hc[:, :k, k:]  # (P, k, 6)
+    C_inv = np.linalg.inv(Hc[:, k:, k:] + 1e-12 * np.eye(6))
+    BC = B @ C_inv
+    S = A - np.sum(BC @ np.swapaxes(B, 1, 2), axis=0)
+    g = gc[:, :k].sum(axis=0) + normal.prior_gradient - np.sum((BC @ gc[:, k:, None])[..., 0], axis=0)
+    return S, g, (Hpp_inv, B, C_inv, gc)
+
+
+def _step(problem: _Problem, normal: _Normal, damping: float) -> np.ndarray:
+    """The damped Gauss-Newton step over all unknowns [intrinsics, motions, points]."""
+    S, g, (Hpp_inv, B, C_inv, gc) = _reduced(problem, normal, damping)
+    d_theta = -np.linalg.solve(S, g) if problem.k else np.zeros(0)
+    d_motion = -(C_inv @ (gc[:, problem.k :] + np.swapaxes(B, 1, 2) @ d_theta)[..., None])[..., 0]  # (P, 6)
+    d_camera = np.hstack([np.broadcast_to(d_theta, (len(normal.cross), problem.k)), d_motion[problem.pair_index]])
+    coupled = normal.point_gradient + (normal.cross @ d_camera[:, :, None])[..., 0]
+    d_point = -(Hpp_inv @ coupled[:, :, None])[..., 0]
+    return np.concatenate([d_theta, d_motion.ravel(), d_point.ravel()])
+
+
+def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int = 50):
+    """Levenberg-Marquardt with points and motions eliminated; Huber loss at ``HUBER`` noise sigmas. -> (x, cost,
+    normal equations at the solution)."""
+
+    def cost_of(x):
+        r = problem.residuals(x)
+        return _huber_cost(r / noise_px, HUBER) + 0.5 * float(np.sum(problem.prior_residuals(x) ** 2)), r
+
+    cost, r = cost_of(x)
+    damping = 1e-3
+    for _ in range(iterations):
+        normal = _normal_equations(problem, x, r, noise_px)
+        improved = converged = False
+        while damping < 1e8:
+            try:
+                step = _step(problem, normal, damping)
+            except np.linalg.LinAlgError:
+                damping *= 10
+                continue
+            new_cost, new_r = cost_of(x + step)
+            if np.isfinite(new_cost) and new_cost < cost:
+                converged = cost - new_cost < 1e-9 * cost
+                x, cost, r = x + step, new_cost, new_r
+                damping = max(damping / 3, 1e-9)
+                improved = True
+                break
+            damping *= 4
+        if not improved or converged:
+            break
+    return x, cost, _normal_equations(problem, x, r, noise_px)
+
+
+def _intrinsic_information(problem: _Problem, normal: _Normal) -> np.ndarray:
+    """Information (inverse covariance) of the free intrinsics, points and motions eliminated, prior included."""
+    return _reduced(problem, normal, 0.0)[0]
+
+
+def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
+    """Motion of frame i to frame j by PnP from frame i's triangulated points, and its mean squared residual
+    (capped at 100 px^2 a point)."""
+    fx, aspect, u0, v0 = intrinsics
+    u, v = pair.first[:, 0], (pair.first[:, 1] + pair.first[:, 3]) / 2
+    d = pair.first[:, 0] - pair.first[:, 2]
+    X = np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
+    K = np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]])
+    seen = pair.second[:, :2].copy()
+    ok, rvec, tvec = cv2.solvePnP(X, seen, K, None, flags=cv2.SOLVEPNP_EPNP)
+    if ok:
+        ok, rvec, tvec = cv2.solvePnP(X, seen, K, None, rvec, tvec, True, cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return np.zeros(6), math.inf
+    projected, _ = cv2.projectPoints(X, rvec, tvec, K, None)
+    err = np.sum((projected.reshape(-1, 2) - seen) ** 2, axis=1)
+    return np.concatenate([rvec.ravel(), tvec.ravel()]), float(np.mean(np.minimum(err, 100.0)))
+
+
+def _focal_guess(pairs: Sequence[FramePair], intrinsics) -> float:
+    """The focal length of ``FOCAL_GRID`` x prior fx whose PnP motions explain the pairs best."""
+    fx, aspect, u0, v0 = intrinsics
+    costs = [sum(_initial_motion(p, (fx * s, aspect, u0, v0))[1] for p in pairs) for s in FOCAL_GRID]
+    return float(fx * FOCAL_GRID[int(np.argmin(costs))])
+
+
+def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[FramePair], int]:
+    """For each frame i, the partner among i + 1 ... i + MAX_GAP that rotated most (by PnP with the prior
+    intrinsics) among those sharing at least MIN_PAIR_POINTS points, capped at MAX_POINTS points; and the number
+    of candidate pairs tried."""
+    chosen: list[FramePair] = []
+    tried = 0
+    for i in range(len(frames)):
+        best = None
+        for j in range(i + 1, min(i + 1 + MAX_GAP, len(frames))):
+            tried += 1
+            pair = match_frames(frames[i], frames[j], i, j)
+            if pair is None:
+                continue
+            motion, _ = _initial_motion(pair, intrinsics)
+            pair.rotation_deg = math.degrees(float(np.linalg.norm(motion[:3])))
+            if best is None or pair.rotation_deg > best.rotation_deg + 0.25:
+                best = pair
+        if best is not None:
+            if len(best.first) > MAX_POINTS:
+                pick = np.sort(np.random.default_rng(best.i).choice(len(best.first), MAX_POINTS, replace=False))
+                best.first, best.second = best.first[pick], best.second[pick]
+            chosen.append(best)
+    return chosen, tried
+
+
+def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> _Problem:
+    first = np.vstack([p.first for p in pairs])
+    second = np.vstack([p.second for p in pairs])
+    index = np.concatenate([np.full(len(p.first), k) for k, p in enumerate(pairs)])
+    return _Problem(first, second, index, len(pairs), free, fixed, prior)
+
+
+def _initial_vector(problem: _Problem, pairs: Sequence[FramePair], intrinsics) -> np.ndarray:
+    values = dict(zip(INTRINSICS, intrinsics))
+    motions = np.concatenate([_initial_motion(p, intrinsics)[0] for p in pairs])
+    f = problem.first
+    points = np.stack([f[:, 0], (f[:, 1] + f[:, 3]) / 2, f[:, 0] - f[:, 2]], axis=1)
+    return np.concatenate([[values[n] for n in problem.free], motions, points.ravel()])
+
+
+def _subset(problem: _Problem, x: np.ndarray, keep: np.ndarray) -> tuple[_Problem, np.ndarray]:
+    """The problem and unknowns restricted to the points ``keep``."""
+    head = x[: problem.k + 6 * problem.n_pairs]
+    points = x[problem.k + 6 * problem.n_pairs :].reshape(-1, 3)[keep]
+    sub = _Problem(
+        problem.first[keep],
+        problem.second[keep],
+        problem.pair_index[keep],
+        problem.n_pairs,
+        problem.free,
+        problem.fixed,
+        problem.prior,
+    )
+    return sub, np.concatenate([head, points.ravel()])
+
+
+def _noise(r: np.ndarray) -> float:
+    """Robust (MAD) standard deviation of residuals [px], at least 0.05 px."""
+    return max(1.4826 * float(np.median(np.abs(r))), 0.05)
+
+
+def _inverse(information: np.ndarray) -> np.ndarray:
+    """Covariance of an information matrix; directions it does not constrain get infinite variance."""
+    w, V = np.linalg.eigh((information + information.T) / 2)
+    finite = w > 1e-12 * max(float(w.max()), 1e-300)
+    cov = (V[:, finite] / w[finite]) @ V[:, finite].T
+    unconstrained = (np.abs(V[:, ~finite]) > 1e-6).any(axis=1)
+    cov[unconstrained, :] = np.inf
+    cov[:, unconstrained] = np.inf
+    return cov
+
+
+def self_calibrate(
+    frames: Sequence[StereoFeatures],
+    prior: Mapping[str, float],
+    prior_sigma: Mapping[str, float],
+    width: int,
+    known: Mapping[str, float] | None = None,
+    square_pixels: bool = False,
+) -> SelfCalibration:
+    """Intrinsics (fx, fy, u0, v0 at the images' resolution) from the stereo features of a drive's frames, in
+    order. prior / prior_sigma: the network's values and 1-sigmas (section-1 units); width: the images' [px];
+    known: values held fixed;
+    square_pixels: fy = fx exactly. Unconstrained parameters come back at the prior with the prior's sigma."""
+    t0 = time.perf_counter()
+    known = dict(known or {})
+    names = ("fx", "fy", "u0", "v0")
+    start = {n: float(known.get(n, prior[n])) for n in names}
+    start_aspect = start["fy"] / start["fx"] if "fy" in known and "fx" in known else 1.0
+    intrinsics = (start["fx"], start_aspect, start["u0"], start["v0"])
+
+    pairs, tried = select_pairs(frames, intrinsics)
+    rotations = [p.rotation_deg for p in pairs]
+    diagnostics: dict = {
+        "frames": len(frames),
+        "pairs": len(pairs),
+        "candidate_pairs": tried,
+        "points": int(sum(len(p.first) for p in pairs)),
+        "rotation_deg": {"max": max(rotations, default=0.0), "total": float(np.sum(rotations))},
+    }
+    fallback_sigma = {n: (0.0 if n in known else float(prior_sigma.get(n, math.inf))) for n in names}
+    if len(pairs) < MIN_PAIRS:
+        warning = (
+            f"self-calibration skipped: only {len(pairs)} frame pair(s) share {MIN_PAIR_POINTS}+ matched points "
+            f"(need {MIN_PAIRS}); the intrinsics come from the network"
+        )
+        return SelfCalibration(
+            values=start,
+            sigma=fallback_sigma,
+            data_sigma=dict.fromkeys(names, math.inf),
+            constrained=dict.fromkeys(names, False),
+            warnings=[warning],
+            diagnostics={**diagnostics, "seconds": time.perf_counter() - t0},
+        )
+
+    # Which intrinsics are free, fixed or held by a prior.
+    fixed: dict[str, float] = {n: float(known[n]) for n in ("fx", "u0", "v0") if n in known}
+    prior_terms: dict[str, tuple[float, float]] = {}
+    for n in ("fx", "u0", "v0"):
+        if n not in known and math.isfinite(prior_sigma.get(n, math.inf)) and prior_sigma[n] > 0:
+            prior_terms[n] = (float(prior[n]), float(prior_sigma[n]))
+    if "fy" in known and "fx" not in known:  # a known fy is a prior on fx through the square-pixel prior
+        prior_terms["fx"] = (float(known["fy"]), ASPECT_SIGMA * float(known["fy"]))
+    if square_pixels or "fy" in known:
+        fixed["aspect"] = start_aspect
+    else:
+        prior_terms["aspect"] = (1.0, ASPECT_SIGMA)
+    free = [n for n in INTRINSICS if n not in fixed]
+
+    # Start from the focal length the motions prefer (the prior may be far off) and from the prior; keep the better.
+    problem = _problem(pairs, free, fixed, prior_terms)
+    starts = [_focal_guess(pairs, intrinsics), intrinsics[0]] if "fx" in free else [intrinsics[0]]
+    best = None
+    for f0 in dict.fromkeys(starts):
+        x, cost, _ = _adjust(problem, _initial_vector(problem, pairs, (f0, *intrinsics[1:])), 1.0)
+        if best is None or cost < best[1]:
+            best = (x, cost)
+    x = best[0]
+
+    # Noise from the residuals, outliers dropped, then the final solve at that noise.
+    noise = _noise(problem.residuals(x))
+    inlier = np.all(np.abs(problem.residuals(x)) < OUTLIER_SIGMAS * noise, axis=1)
+    problem, x = _subset(problem, x, inlier)
+    x, _, _ = _adjust(problem, x, noise)
+    r = problem.residuals(x)
+    noise = _noise(r)
+    x, _, normal = _adjust(problem, x, noise)
+    r = problem.residuals(x)
+
+    k = len(free)
+    information = _intrinsic_information(problem, normal)  # the motion's and the prior's together
+    prior_information = np.zeros((k, k))
+    for name, (_, s) in prior_terms.items():
+        prior_information[free.index(name), free.index(name)] = 1.0 / s**2
+    posterior = _inverse(information)
+    # What the motion alone says of each intrinsic: its marginal with its own prior taken out (the others' kept).
+    data = np.diag([_inverse(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)])
+    _, motions, _ = problem.split(x)
+    rotations = np.degrees(np.linalg.norm(motions[:, :3], axis=1))
+    diagnostics["rotation_deg"] = {"max": float(rotations.max()), "total": float(rotations.sum())}
+    values = dict(zip(free, x[:k]))
+    values.update(fixed)
+
+    out = {"fx": values["fx"], "fy": values["fx"] * values["aspect"], "u0": values["u0"], "v0": values["v0"]}
+    if "fy" in known:
+        out["fy"] = float(known["fy"])
+
+    def marginal(cov: np.ndarray, name: str) -> float:
+        if name not in free:
+            return 0.0
+        var = cov[free.index(name), free.index(name)]
+        return math.sqrt(var) if math.isfinite(var) and var >= 0 else math.inf
+
+    sigma = {n: marginal(posterior, n) for n in ("fx", "u0", "v0")}
+    data_sigma = {n: marginal(data, n) for n in ("fx", "u0", "v0")}
+    # fy = fx * aspect: relative errors add in quadrature.
+    fy_known = "fy" in known
+    for table, cov in ((sigma, posterior), (data_sigma, data)):
+        table["fy"] = 0.0 if fy_known else out["fy"] * math.hypot(table["fx"] / out["fx"], marginal(cov, "aspect"))
+
+    constrained, warnings = {}, []
+    for n in names:
+        if n in known:
+            constrained[n] = False
+            continue
+        if n == "fy":
+            constrained[n] = constrained["fx"]
+            continue
+        scale = out["fx"] if n == "fx" else width
+        tight = data_sigma[n] < min(CONSTRAINED_FRACTION * prior_sigma.get(n, math.inf), MAX_DATA_SIGMA * scale)
+        constrained[n] = bool(tight and diagnostics["rotation_deg"]["max"] >= MIN_ROTATION_DEG)
+    loose = [n for n in ("fx", "u0", "v0") if n not in known and not constrained[n]]
+    max_rot = diagnostics["rotation_deg"]["max"]
+    for n in loose:  # fall back to the prior, with the prior's sigma
+        out[n], sigma[n] = start[n], fallback_sigma[n]
+    if "fx" in loose and "fy" not in known:
+        out["fy"], sigma["fy"] = start["fy"], fallback_sigma["fy"]
+    if loose:
+        why = f"the largest rotation between paired frames is {max_rot:.1f} deg"
+        if max_rot < MIN_ROTATION_DEG:
+            why = f"the drive is nearly straight ({why})"
+        warnings.append(
+            f"the drive's motion does not constrain {', '.join(loose)} ({why}): "
+            + ("they come" if len(loose) > 1 else "it comes")
+            + " from the network with its sigma"
+        )
+    diagnostics.update(
+        points=int(len(problem.first)),
+        outliers=int((~inlier).sum()),
+        noise_px=noise,
+        rms_px=float(np.sqrt(np.mean(r**2))),
+        seconds=time.perf_counter() - t0,
+    )
+    return SelfCalibration(out, sigma, data_sigma, constrained, warnings, diagnostics)
+
+
