@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.fusion import fuse
+from stereocalib.core.fusion import fuse, fuse_many
 from stereocalib.core.params import GROUND_POSE, RIG_FIELDS, STEREO
 from stereocalib.errors import StereocalibError
 from stereocalib.refine.essential import estimate_relative_pose
@@ -133,16 +133,54 @@ def _refine_ground(
     if not ground.reliable:
         warning = f"ground-plane fit not used ({ground.reason}); pitch, roll and tz kept from the prior"
         return prior_pose, {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}, disparity, diagnostics, [warning]
-    # The fit's sigma assumes exact intrinsics and baseline; add what the prior's uncertainty in them does.
-    added = prior_intrinsic_sigma(ground.pitch, ground.tz, prior, prior_sigma)
-    ground_sigma = {k: math.hypot(s, added.get(k, 0.0)) for k, s in ground.sigma.items()}
-    values, sigma = fuse(prior_pose, prior_sigma, ground.values(), ground_sigma)
-    scale = fuse_scale(ground.tz, ground.sigma["tz"], prior, prior_sigma)
+    values, sigma, scale = fuse_ground(ground.values(), dict(ground.sigma), prior, prior_sigma)
+    if scale is not None:
+        diagnostics["scale"] = scale
+    return values, sigma, disparity, diagnostics, []
+
+
+def fuse_ground(
+    ground: dict[str, float], ground_sigma: dict[str, float], prior: StereoRig, prior_sigma: dict[str, float]
+) -> tuple[dict[str, float], dict[str, float], dict | None]:
+    """A ground-plane pose (pitch, roll, tz with the fit's own 1-sigmas, which assume exact intrinsics and
+    baseline) fused with the prior: adds what the prior's intrinsic uncertainty does to the fit, fuses by inverse
+    variance and, through :func:`fuse_scale`, baseline and height. -> (values, sigmas, scale or None)."""
+    fit_sigma_tz = ground_sigma["tz"]
+    added = prior_intrinsic_sigma(ground["pitch"], ground["tz"], prior, prior_sigma)
+    ground_sigma = {k: math.hypot(s, added.get(k, 0.0)) for k, s in ground_sigma.items()}
+    prior_pose = {k: getattr(prior, k) for k in GROUND_PARAMS}
+    values, sigma = fuse(prior_pose, prior_sigma, ground, ground_sigma)
+    scale = fuse_scale(ground["tz"], fit_sigma_tz, prior, prior_sigma)
     if scale is not None:
         values.update(tz=scale["tz"], baseline=scale["baseline"])
         sigma.update(tz=scale["sigma_tz"], baseline=scale["sigma_baseline"])
+    return values, sigma, scale
+
+
+def refine_sequence(pairs, prior: StereoRig, prior_sigma: dict[str, float], min_depth: float = 3.0):
+    """The ground plane of several rectified pairs of one rig, fused: each frame's fit (SGBM disparity, RANSAC
+    plane) is independent, so the fits are averaged by inverse variance first and fused with the prior once.
+    -> (values, sigmas, diagnostics {frames, reliable, per-frame reasons}, warnings)."""
+    fits, sigmas, reasons = [], [], []
+    for left, right in pairs:
+        left, right = _check_inputs(left, right, prior)
+        disparity = compute_disparity(left, right, max_disparity=max_disparity_from_rig(prior, min_depth))
+        ground = fit_ground(disparity, prior)
+        reasons.append(ground.reason)
+        if ground.reliable:
+            fits.append(ground.values())
+            sigmas.append(dict(ground.sigma))
+    diagnostics: dict[str, Any] = {"frames": len(reasons), "reliable": len(fits)}
+    if not fits:
+        values = {k: getattr(prior, k) for k in GROUND_PARAMS}
+        warning = f"ground-plane fit not used in any of {len(reasons)} frames ({reasons[0] if reasons else 'none'})"
+        return values, {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}, diagnostics, [warning]
+    ground, ground_sigma = fuse_many(fits, sigmas)
+    diagnostics["ground"] = {**ground, "sigma": ground_sigma}
+    values, sigma, scale = fuse_ground(ground, ground_sigma, prior, prior_sigma)
+    if scale is not None:
         diagnostics["scale"] = scale
-    return values, sigma, disparity, diagnostics, []
+    return values, sigma, diagnostics, []
 
 
 def fuse_scale(tz_fit: float, sigma_fit: float, prior: StereoRig, prior_sigma: dict[str, float]) -> dict | None:
