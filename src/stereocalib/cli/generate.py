@@ -17,7 +17,11 @@ def register(sub) -> None:
     p = sub.add_parser(
         "generate", help="render a synthetic stereo dataset (resumable)", description=__doc__.split("\n\n")[0]
     )
-    p.add_argument("--preset", default="driving", help="rig and scene preset (driving, cvgl, drive: turning drives for self-calibration); default driving")
+    p.add_argument(
+        "--preset",
+        default="driving",
+        help="rig and scene preset: driving (default), cvgl, drive (turning drives for self-calibration)",
+    )
     p.add_argument("--pairs", default=None, help="number of stereo pairs (required unless --from)")
     p.add_argument("--size", default=None, help="image size WxH in px, e.g. 224x112 (default: the preset's)")
     p.add_argument("--seed", default="0", help="random seed (default 0)")

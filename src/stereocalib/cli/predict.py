@@ -82,6 +82,11 @@ def register(sub) -> None:
     p.add_argument(
         "--no-refine", action="store_true", help="with --known/--calib: the network and the known values only"
     )
+    p.add_argument(
+        "--no-self-calibration",
+        action="store_true",
+        help="sequence mode: keep the network's intrinsics instead of self-calibrating them from the drive's motion",
+    )
     p.add_argument("--square-pixels", action="store_true", help="fx = fy: one focal length from both estimates")
     p.add_argument("--centred", action="store_true", help="the principal point at the image centre, (W-1)/2, (H-1)/2")
     p.add_argument("--strict", action="store_true", help="exit with code 3 if any warning was given")
@@ -227,6 +232,7 @@ def run(args) -> int:
             known=known,
             square_pixels=args.square_pixels,
             centred=args.centred,
+            self_calibrate=not args.no_self_calibration,
         )
         skipped = sum(f.calibration is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"

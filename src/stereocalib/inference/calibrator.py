@@ -142,6 +142,78 @@ def refined(left: np.ndarray, right: np.ndarray, estimate: Calibration) -> Calib
     )
 
 
+#: Frames (evenly spaced) whose ground planes refine a sequence.
+GROUND_FRAMES = 8
+
+
+def _images(pairs: Sequence, step: int = 1):
+    """(left, right) uint8 RGB arrays of (left, right) paths or images, every ``step``-th pair."""
+    return ((as_rgb(a, "left image"), as_rgb(b, "right image")) for a, b in list(pairs)[::step])
+
+
+def self_calibrated(
+    estimate: Calibration, pairs: Sequence, known: Mapping[str, float], square_pixels: bool, progress: bool = False
+) -> Calibration:
+    """A sequence's fused estimate with the intrinsics its motion constrains replaced by the self-calibration's
+    (:func:`stereocalib.refine.selfcal.self_calibrate`, the estimate as prior); its report in
+    ``diagnostics["self_calibration"]``, its warnings joined."""
+    from tqdm import tqdm
+
+    from stereocalib.refine.selfcal import MIN_PAIRS, self_calibrate, stereo_features
+
+    if len(pairs) < MIN_PAIRS + 1:
+        warning = f"self-calibration needs {MIN_PAIRS + 1}+ frames, got {len(pairs)}: intrinsics from the network"
+        return estimate.replace(warnings=estimate.warnings + (warning,))
+    bar = tqdm(_images(pairs), total=len(pairs), disable=not progress, file=sys.stderr, unit="frame", desc="features")
+    features = [stereo_features(a, b) for a, b in bar]
+    names = ("fx", "fy", "u0", "v0")
+    result = self_calibrate(
+        features,
+        {n: getattr(estimate.rig, n) for n in names},
+        {n: estimate.sigma.get(n, math.nan) for n in names},
+        estimate.image_size[0],
+        known={n: v for n, v in known.items() if n in names},
+        square_pixels=square_pixels,
+    )
+    used = [n for n in names if result.constrained[n]]
+    source = {**estimate.diagnostics.get("source", {}), **dict.fromkeys(used, "drive (self-calibration)")}
+    report = {
+        **result.diagnostics,
+        "constrained": result.constrained,
+        "values": result.values,
+        "sigma": result.sigma,
+        "data_sigma": result.data_sigma,
+    }
+    return estimate.replace(
+        rig=estimate.rig.replace(**{n: result.values[n] for n in used}),
+        sigma={**estimate.sigma, **{n: result.sigma[n] for n in used}},
+        warnings=estimate.warnings + tuple(result.warnings),
+        diagnostics={**estimate.diagnostics, "source": source, "self_calibration": report},
+    )
+
+
+def sequence_refined(estimate: Calibration, pairs: Sequence) -> Calibration:
+    """A sequence's estimate with pitch, roll and height (or baseline) from the ground planes of up to
+    ``GROUND_FRAMES`` of its frames (:func:`stereocalib.refine.refine_sequence`, the estimate as prior)."""
+    from stereocalib.refine import refine_sequence
+
+    step = max(1, math.ceil(len(pairs) / GROUND_FRAMES))
+    values, sigma, report, found = refine_sequence(_images(pairs, step), estimate.rig, dict(estimate.sigma))
+    source = dict(estimate.diagnostics.get("source", {}))
+    if report["reliable"]:
+        changed = [*GROUND_POSE, "baseline"] if "scale" in report else list(GROUND_POSE)
+        for name in changed:
+            if source.get(name) != "known":
+                source[name] = "ground plane + " + source.get(name, "network")
+    sigma = {**estimate.sigma, **{k: v for k, v in sigma.items() if math.isfinite(v)}}
+    return estimate.replace(
+        rig=estimate.rig.replace(**values),
+        sigma=sigma,
+        warnings=estimate.warnings + tuple(found),
+        diagnostics={**estimate.diagnostics, "refine": report, "source": source},
+    )
+
+
 class Calibrator:
     """A trained calibration network ready to calibrate stereo pairs of any size.
 
@@ -426,6 +498,7 @@ class Calibrator:
         on_error: Callable[[str, str], None] | None = None,
         refine: bool = False,
         known: Mapping[str, float] | None = None,
+        self_calibrate: bool = True,
         **constraints: bool,
     ) -> tuple[Calibration, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused Calibration, one FrameEstimate per pair).
@@ -434,8 +507,11 @@ class Calibrator:
         (left, right). A pair that cannot be used (unreadable, mismatched, too small, another size than the first
         usable frame) is skipped and reported through ``on_error(name, message)``; if none is usable, a
         StereocalibError. The fused result's ``diagnostics["frames"]`` counts the frames used; the fusion is
-        described in :mod:`stereocalib.inference.uncertainty`. ``refine``: each frame is refined by its own
-        geometry before fusing; ``known`` and ``constraints`` (square_pixels, centred) as in :meth:`predict`.
+        described in :mod:`stereocalib.inference.uncertainty`. ``self_calibrate``: the drive's own motion gives the
+        intrinsics where it constrains them (:mod:`stereocalib.refine.selfcal`; ``diagnostics["self_calibration"]``,
+        a warning for each it does not). ``refine``: the ground planes of the frames, fused, give pitch, roll and
+        height (:func:`stereocalib.refine.refine_sequence`) with the final intrinsics. ``known`` and
+        ``constraints`` (square_pixels, centred) as in :meth:`predict`.
         """
         from tqdm import tqdm
 
@@ -447,7 +523,7 @@ class Calibrator:
         for index, item in enumerate(tqdm(items, disable=not progress, file=sys.stderr, unit="pair", desc="predict")):
             name, left, right = item if len(item) == 3 else (str(index), *item)
             try:
-                result = self.predict(left, right, refine=refine, known=known, **constraints)
+                result = self.predict(left, right, known=known, **constraints)
                 if size is None:
                     size = result.image_size
                 elif result.image_size != size:
@@ -466,7 +542,13 @@ class Calibrator:
             raise StereocalibError(
                 f"none of the {len(frames)} frames of the sequence is usable (first problem: {frames[0].error})"
             )
-        fused = with_known(self.fuse(good), check_known(known or {}))
+        known = check_known(known or {})
+        fused = with_known(self.fuse(good), known)
+        usable = [item[-2:] for item, f in zip(items, frames) if f.calibration is not None]
+        if self_calibrate:
+            fused = self_calibrated(fused, usable, known, constraints.get("square_pixels", False), progress)
+        if refine:
+            fused = sequence_refined(fused, usable)
         return self._with_rectification_health(fused, items, frames), frames
 
     #: Frames (evenly spaced) whose matches measure a sequence's rectification health.

@@ -10,7 +10,7 @@
 from stereocalib.core.fusion import fuse, fuse_many
 from stereocalib.refine.essential import RelativePose, estimate_relative_pose, pose_from_matches
 from stereocalib.refine.ground import GroundEstimate, fit_ground
-from stereocalib.refine.refiner import RefineResult, disparity_proxy, refine
+from stereocalib.refine.refiner import RefineResult, disparity_proxy, refine, refine_sequence
 from stereocalib.refine.stereo import compute_disparity
 
 __all__ = [
@@ -25,4 +25,5 @@ __all__ = [
     "fuse_many",
     "pose_from_matches",
     "refine",
+    "refine_sequence",
 ]

@@ -38,6 +38,8 @@ import numpy as np
 
 #: SIFT keypoints per image.
 FEATURES = 3000
+#: SIFT contrast threshold (OpenCV default 0.04): lower, to find keypoints on weakly textured walls and roads.
+SIFT_CONTRAST = 0.02
 #: Lowe's ratio for descriptor matches.
 RATIO = 0.8
 #: A stereo match's rows may differ by this much (px) on a rectified pair.
@@ -47,7 +49,7 @@ MIN_DISPARITY_PX = 0.5
 #: Frames i + 1 ... i + MAX_GAP are the candidates to pair with frame i.
 MAX_GAP = 4
 #: Matches (four views each) a frame pair needs to be used; pairs with more keep a random ``MAX_POINTS`` of them.
-MIN_PAIR_POINTS = 30
+MIN_PAIR_POINTS = 20
 MAX_POINTS = 400
 #: Frame pairs the bundle adjustment needs.
 MIN_PAIRS = 3
@@ -120,7 +122,8 @@ def grey(image: np.ndarray) -> np.ndarray:
 
 
 def _sift(image: np.ndarray, features: int) -> tuple[np.ndarray, np.ndarray]:
-    keypoints, descriptors = cv2.SIFT_create(nfeatures=features).detectAndCompute(grey(image), None)
+    sift = cv2.SIFT_create(nfeatures=features, contrastThreshold=SIFT_CONTRAST)
+    keypoints, descriptors = sift.detectAndCompute(grey(image), None)
     if descriptors is None or len(keypoints) < 2:
         return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
     return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
@@ -444,6 +447,19 @@ def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[Fra
     return chosen, tried
 
 
+def _longest_chain(pairs: Sequence[FramePair]) -> tuple[list[FramePair], list[tuple[int, int]]]:
+    """The pairs of the longest run of frames linked by shared points, and every run's (first, last) frame."""
+    parts: list[list[FramePair]] = []
+    for pair in sorted(pairs, key=lambda p: p.i):
+        if parts and pair.i <= max(p.j for p in parts[-1]):
+            parts[-1].append(pair)
+        else:
+            parts.append([pair])
+    spans = [(part[0].i, max(p.j for p in part)) for part in parts]
+    longest = max(parts, key=lambda part: max(p.j for p in part) - part[0].i, default=[])
+    return longest, spans
+
+
 def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> _Problem:
     first = np.vstack([p.first for p in pairs])
     second = np.vstack([p.second for p in pairs])
@@ -511,6 +527,14 @@ def self_calibrate(
     intrinsics = (start["fx"], start_aspect, start["u0"], start["v0"])
 
     pairs, tried = select_pairs(frames, intrinsics)
+    pairs, parts = _longest_chain(pairs)
+    split_warning = []
+    if len(parts) > 1:
+        split_warning.append(
+            f"the sequence breaks into {len(parts)} parts that share no scene points (frames "
+            + ", ".join(f"{a}-{b}" for a, b in parts)
+            + "): two drives or two rigs? Only the longest part is self-calibrated"
+        )
     rotations = [p.rotation_deg for p in pairs]
     diagnostics: dict = {
         "frames": len(frames),
@@ -530,7 +554,7 @@ def self_calibrate(
             sigma=fallback_sigma,
             data_sigma=dict.fromkeys(names, math.inf),
             constrained=dict.fromkeys(names, False),
-            warnings=[warning],
+            warnings=[*split_warning, warning],
             diagnostics={**diagnostics, "seconds": time.perf_counter() - t0},
         )
 
@@ -599,7 +623,7 @@ def self_calibrate(
     for table, cov in ((sigma, posterior), (data_sigma, data)):
         table["fy"] = 0.0 if fy_known else out["fy"] * math.hypot(table["fx"] / out["fx"], marginal(cov, "aspect"))
 
-    constrained, warnings = {}, []
+    constrained, warnings = {}, list(split_warning)
     for n in names:
         if n in known:
             constrained[n] = False
@@ -633,5 +657,3 @@ def self_calibrate(
         seconds=time.perf_counter() - t0,
     )
     return SelfCalibration(out, sigma, data_sigma, constrained, warnings, diagnostics)
-
-

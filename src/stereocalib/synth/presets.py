@@ -47,7 +47,8 @@ class Preset:
     (episode e uses configuration e % n). ``towns`` are the town styles; with configurations, configuration c
     belongs to town ``towns[c * len(towns) // configs]``, otherwise episode e is town ``towns[e % len(towns)]``.
     ``frame_step_m`` is the distance driven between frames, ``turn_probability`` the chance that an episode's
-    drive turns into a side street, ``far_m`` the longest ray (beyond it is sky, disparity 0).
+    drive turns into a side street (``center_turn``: the episode's frames are centred on that turn), ``far_m`` the
+    longest ray (beyond it is sky, disparity 0).
     """
 
     name: str
@@ -71,6 +72,7 @@ class Preset:
     far_m: float
     mount: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # left camera x, y, z [m], pitch [deg]
     mount_origin_height: float = 0.0
+    center_turn: bool = False  # the frames are shifted along the drive so that its turn falls mid-episode
 
     def config_of(self, episode: int) -> int:
         """The rig configuration an episode uses (the episode itself when configurations are not fixed)."""
@@ -127,6 +129,7 @@ PRESETS: dict[str, Preset] = {
         frame_step_m=(1.5, 2.5),
         turn_probability=1.0,
         far_m=400.0,
+        center_turn=True,
     ),
     "cvgl": Preset(
         name="cvgl",

@@ -444,6 +444,8 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
         cross_len[j] = drive_len + back + 60.0
     path = Path(y_lane=y_lane, s_turn=s_turn, R=radius, side=side)
     frame_s = step * np.arange(preset.frames_per_episode) + g.uniform(-0.3, 0.3, preset.frames_per_episode) * step
+    if preset.center_turn and math.isfinite(s_turn):
+        frame_s += max(0.0, s_turn + radius * math.pi / 4 - float(np.mean(frame_s)))
 
     b = _Builder()
     kerb_color = np.array((0.52, 0.51, 0.49)) * g.uniform(0.85, 1.1)

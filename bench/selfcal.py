@@ -1,0 +1,196 @@
+"""Benchmark of sequence self-calibration (docs/design.md section 6.3): synthetic turning drives of unseen rigs
+and the real KITTI sequences of ../shared/data/real.
+
+    python bench/selfcal.py [--drives 20] [--out bench/results/selfcal] [--work bench/work]
+
+Each drive is one episode of the ``drive`` preset (24 frames, 640x320, a turn part-way; seed 7, rigs never used
+for training), rendered by ``stereocalib generate`` (resumable). Every sequence goes through
+``Calibrator.predict_sequence`` with the shipped model, self-calibration on, the ground-plane refinement on and
+the baseline given as known (so the height is metric). Results are written per sequence as they finish
+(``sequences.jsonl``; a rerun skips what is done), then ``summary.json`` and ``summary.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = ROOT.parent / "shared" / "data" / "real"
+FRAMES = 24
+SEED = 7
+
+
+def truth_of_pair(camera_json: Path):
+    from stereocalib.io import cityscapes
+
+    return cityscapes.read(camera_json)
+
+
+def kitti_truth(folder: Path):
+    from stereocalib.io import kitti
+
+    return kitti.read(folder / "calib.txt", cameras=(0, 1))  # the grayscale pair, image_0 / image_1
+
+
+def run_sequence(calibrator, pairs, known: dict) -> tuple[dict, float]:
+    t0 = time.perf_counter()
+    result, _ = calibrator.predict_sequence(pairs, progress=False, refine=True, known=known)
+    return result.to_json(), time.perf_counter() - t0
+
+
+def row(name: str, kind: str, truth, out: dict, seconds: float) -> dict:
+    intr, sigma = out["intrinsic"], out["uncertainty"]
+    report = out["diagnostics"].get("self_calibration", {})
+    r = {"name": name, "kind": kind, "seconds": seconds, "frames": report.get("frames")}
+    for n in ("fx", "u0", "v0"):
+        est, true = intr[n], getattr(truth, n)
+        r[n] = {"truth": true, "estimate": est, "sigma": sigma.get(n), "error": est - true}
+    r["fx"]["relative_error"] = r["fx"]["error"] / r["fx"]["truth"]
+    if math.isfinite(truth.tz):
+        est = out["extrinsic"]["z"]
+        r["tz"] = {"truth": truth.tz, "estimate": est, "sigma": sigma.get("tz"), "error": est - truth.tz}
+    r["constrained"] = report.get("constrained", {})
+    r["rotation_deg"] = report.get("rotation_deg", {})
+    r["warnings"] = out["warnings"]
+    return r
+
+
+def summarise(rows: list[dict]) -> dict:
+    def median(values):
+        values = [v for v in values if v is not None and math.isfinite(v)]
+        return statistics.median(values) if values else None
+
+    def covered(rows, n, k=2.0):
+        ok = [abs(r[n]["error"]) <= k * r[n]["sigma"] for r in rows if r[n].get("sigma") is not None]
+        return sum(ok) / len(ok) if ok else None
+
+    synth = [r for r in rows if r["kind"] == "synthetic"]
+    used = [r for r in synth if r["constrained"].get("fx")]
+    return {
+        "synthetic": {
+            "drives": len(synth),
+            "fx_self_calibrated": len(used),
+            "fx_median_abs_rel_error_pct": median([100 * abs(r["fx"]["relative_error"]) for r in synth]),
+            "fx_median_abs_rel_error_pct_self_calibrated": median([100 * abs(r["fx"]["relative_error"]) for r in used]),
+            "u0_median_abs_error_px": median([abs(r["u0"]["error"]) for r in synth]),
+            "v0_median_abs_error_px": median([abs(r["v0"]["error"]) for r in synth]),
+            "tz_median_abs_error_m": median([abs(r["tz"]["error"]) for r in synth if "tz" in r]),
+            "coverage_2sigma": {n: covered(synth, n) for n in ("fx", "u0", "v0")},
+            "median_seconds": median([r["seconds"] for r in synth]),
+        },
+        "real": [
+            {k: r[k] for k in ("name", "frames", "fx", "u0", "v0", "rotation_deg", "constrained", "warnings", "seconds")}
+            for r in rows
+            if r["kind"] == "real"
+        ],
+    }
+
+
+def markdown(summary: dict, machine: str) -> str:
+    s = summary["synthetic"]
+
+    def fmt(v, spec=".3g"):
+        return "-" if v is None else format(v, spec)
+
+    lines = [
+        "# Sequence self-calibration benchmark",
+        "",
+        f"Command: `python bench/selfcal.py`; machine: {machine}. Shipped model as the prior, baseline known, "
+        "ground plane on. One render seed (7); one run each.",
+        "",
+        f"## Synthetic turning drives ({s['drives']} drives of unseen rigs, 24 frames each, 640x320)",
+        "",
+        "| measure | value |",
+        "|---|---|",
+        f"| drives whose fx the motion constrained | {s['fx_self_calibrated']} / {s['drives']} |",
+        f"| fx median abs error, all drives | {fmt(s['fx_median_abs_rel_error_pct'])} % |",
+        f"| fx median abs error, self-calibrated drives | {fmt(s['fx_median_abs_rel_error_pct_self_calibrated'])} % |",
+        f"| u0 / v0 median abs error | {fmt(s['u0_median_abs_error_px'])} / {fmt(s['v0_median_abs_error_px'])} px |",
+        f"| height median abs error (baseline known) | {fmt(s['tz_median_abs_error_m'])} m |",
+        "| fraction within 2 sigma (fx / u0 / v0) | "
+        + " / ".join(fmt(s["coverage_2sigma"][n], ".2f") for n in ("fx", "u0", "v0"))
+        + " |",
+        f"| median seconds a drive (network, features, adjustment, ground) | {fmt(s['median_seconds'])} |",
+        "",
+        "## Real KITTI sequences (both nearly straight)",
+        "",
+        "| sequence | frames | fx truth | fx estimate +- sigma | u0 err | v0 err | largest rotation | fx from | s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary["real"]:
+        fx = r["fx"]
+        src = "drive" if r["constrained"].get("fx") else "network (warned)"
+        lines.append(
+            f"| {r['name']} | {r['frames']} | {fx['truth']:.1f} | {fx['estimate']:.1f} +- {fmt(fx['sigma'], '.1f')} "
+            f"| {r['u0']['error']:+.1f} | {r['v0']['error']:+.1f} | {r['rotation_deg'].get('max', 0):.2f} deg "
+            f"| {src} | {r['seconds']:.0f} |"
+        )
+    lines += ["", "Warnings on the real sequences:", ""]
+    lines += [f"- {r['name']}: " + ("; ".join(r["warnings"]) or "none") for r in summary["real"]]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--drives", type=int, default=20)
+    p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "selfcal")
+    p.add_argument("--work", type=Path, default=ROOT / "bench" / "work")
+    p.add_argument("--machine", default=f"{os.cpu_count()}-core CPU (this project's dev machine)")
+    args = p.parse_args()
+
+    data = args.work / "data" / "drives"
+    exe = Path(sys.executable).with_name("stereocalib")
+    subprocess.run(
+        [exe, "generate", "--preset", "drive", "--pairs", str(FRAMES * args.drives), "--seed", str(SEED)]
+        + ["--out", str(data), "--workers", "1", "--quiet"],
+        check=True,
+    )
+    from stereocalib.inference.calibrator import Calibrator
+
+    calibrator = Calibrator.load()
+    args.out.mkdir(parents=True, exist_ok=True)
+    log = args.out / "sequences.jsonl"
+    done = {json.loads(line)["name"] for line in log.read_text().splitlines()} if log.exists() else set()
+
+    jobs = []
+    for e in range(args.drives):
+        ids = [f"{i:06d}" for i in range(e * FRAMES, (e + 1) * FRAMES)]
+        jobs.append((f"drive-{e:02d}", "synthetic", ids))
+    for seq, size in (("kitti_odometry_00", 11), ("kitti_odometry_06", 51)):
+        if (REAL / seq).is_dir():
+            jobs.append((seq, "real", size))
+    for name, kind, what in jobs:
+        if name in done:
+            continue
+        if kind == "synthetic":
+            pairs = [(i, data / "left" / f"{i}.png", data / "right" / f"{i}.png") for i in what]
+            truth = truth_of_pair(data / "camera" / f"{what[0]}.json")
+        else:
+            folder = REAL / name
+            names = sorted(f.name for f in (folder / "image_0").iterdir())[:what]
+            pairs = [(n, folder / "image_0" / n, folder / "image_1" / n) for n in names]
+            truth = kitti_truth(folder)
+        out, seconds = run_sequence(calibrator, [(n, str(a), str(b)) for n, a, b in pairs], {"baseline": truth.baseline})
+        r = row(name, kind, truth, out, seconds)
+        with log.open("a") as f:
+            f.write(json.dumps(r) + "\n")
+        print(f"{name}: fx {r['fx']['estimate']:.1f} (truth {r['fx']['truth']:.1f}), {seconds:.0f} s", flush=True)
+
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    summary = summarise(rows)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (args.out / "summary.md").write_text(markdown(summary, args.machine))
+    print(markdown(summary, args.machine))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

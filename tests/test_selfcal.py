@@ -1,0 +1,108 @@
+"""Sequence self-calibration (stereocalib.refine.selfcal): exact matches of a known drive first, then rendered
+frames through Calibrator.predict_sequence."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from stereocalib.refine.selfcal import StereoFeatures, self_calibrate
+
+TRUTH = {"fx": 700.0, "fy": 700.0, "u0": 610.0, "v0": 185.0}
+W, H, BASELINE = 1240, 376, 0.54
+PRIOR = {"fx": 455.0, "fy": 455.0, "u0": 622.0, "v0": 191.0}  # the network's kind of error: fx 35 % low
+PRIOR_SIGMA = {"fx": 250.0, "fy": 250.0, "u0": 30.0, "v0": 20.0}
+
+
+def drive(turn_deg: float, frames: int = 12, noise: float = 0.3, seed: int = 0, points: int = 1500):
+    """Stereo features of a drive through random 3D points, projected exactly (plus Gaussian noise [px]) by the
+    TRUTH camera; the rig turns by ``turn_deg`` in total over the middle third of the frames, 1.5 m per frame.
+    Each 3D point carries one random descriptor, so matching works as on images."""
+    g = np.random.default_rng(seed)
+    world = np.column_stack([g.uniform(-30, 30, points), g.uniform(-8, 1.6, points), g.uniform(-20, 80, points)])
+    descriptors = g.normal(size=(points, 128)).astype(np.float32)
+    turning = range(frames // 3, 2 * frames // 3)
+    heading, centre, out = 0.0, np.zeros(3), []
+    for k in range(frames):
+        if k:
+            heading += math.radians(turn_deg) / len(turning) if k in turning else 0.0
+            centre = centre + 1.5 * np.array([math.sin(heading), 0.0, math.cos(heading)])
+        c, s = math.cos(heading), math.sin(heading)
+        X = (world - centre) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])  # optical frame of frame k
+        Z = np.maximum(X[:, 2], 1e-6)
+        u = TRUTH["fx"] * X[:, 0] / Z + TRUTH["u0"]
+        v = TRUTH["fy"] * X[:, 1] / Z + TRUTH["v0"]
+        ur = u - TRUTH["fx"] * BASELINE / Z
+        seen = np.flatnonzero((X[:, 2] > 1.5) & (u > 0) & (u < W) & (v > 0) & (v < H) & (ur > 0))
+        left = np.column_stack([u[seen], v[seen]]) + g.normal(0, noise, (len(seen), 2))
+        right = np.column_stack([ur[seen], v[seen]]) + g.normal(0, noise, (len(seen), 2))
+        out.append(StereoFeatures(left, right, descriptors[seen]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def turning():
+    return self_calibrate(drive(45.0), PRIOR, PRIOR_SIGMA, W)
+
+
+def test_a_turning_drive_gives_the_intrinsics(turning):
+    r = turning
+    assert abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.003  # from a prior 35 % off
+    assert abs(r.values["u0"] - TRUTH["u0"]) < 1.0 and abs(r.values["v0"] - TRUTH["v0"]) < 1.5
+    assert all(r.constrained.values()) and r.warnings == []
+    assert abs(r.values["fx"] - TRUTH["fx"]) < 4 * r.sigma["fx"] < 0.01 * TRUTH["fx"]
+    assert r.data_sigma["fx"] < 0.01 * TRUTH["fx"]
+    assert r.diagnostics["rotation_deg"]["max"] > 5.0
+
+
+def test_a_straight_drive_warns_and_keeps_the_prior():
+    r = self_calibrate(drive(0.0), PRIOR, PRIOR_SIGMA, W)
+    assert r.values == PRIOR and r.sigma == PRIOR_SIGMA
+    assert not any(r.constrained.values())
+    assert len(r.warnings) == 1 and "nearly straight" in r.warnings[0] and "fx" in r.warnings[0]
+
+
+def test_known_values_are_held_and_square_pixels_tie_fy_to_fx():
+    r = self_calibrate(drive(45.0), PRIOR, PRIOR_SIGMA, W, known={"fx": 700.0}, square_pixels=True)
+    assert r.values["fx"] == 700.0 and r.sigma["fx"] == 0.0 and r.values["fy"] == 700.0
+    assert abs(r.values["u0"] - TRUTH["u0"]) < 1.0 and abs(r.values["v0"] - TRUTH["v0"]) < 1.5
+
+
+def test_too_few_usable_frames_and_textureless_frames_fall_back_with_a_warning():
+    r = self_calibrate(drive(45.0)[:2], PRIOR, PRIOR_SIGMA, W)
+    assert r.values == PRIOR and "self-calibration skipped" in r.warnings[0]
+    empty = StereoFeatures(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 128), np.float32))
+    r = self_calibrate([empty] * 6, PRIOR, PRIOR_SIGMA, W)
+    assert r.values == PRIOR and "self-calibration skipped" in r.warnings[0]
+
+
+def test_a_sequence_of_two_drives_is_reported_and_the_longer_used():
+    first, second = drive(45.0, seed=1), drive(45.0, frames=6, seed=2)
+    r = self_calibrate(first + second, PRIOR, PRIOR_SIGMA, W)
+    assert "breaks into 2 parts" in r.warnings[0]
+    assert abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.005
+
+
+def test_a_rendered_turning_drive_through_the_calibrator():
+    """Frames of the engine's `drive` preset (every episode turns): the self-calibrated fx beats the network's."""
+    from stereocalib.inference.calibrator import Calibrator
+    from stereocalib.synth.presets import get_preset
+    from stereocalib.synth.render import render_sample
+
+    fpe = get_preset("drive").frames_per_episode
+    samples = [render_sample("drive", 3, k, size=(480, 240)) for k in range(5, fpe - 7)]  # the turn: frames 9-13
+    truth = samples[0].rig
+    calibrator = Calibrator.load()
+    pairs = [(str(k), s.left, s.right) for k, s in enumerate(samples)]
+    network, _ = calibrator.predict_sequence(pairs, progress=False, self_calibrate=False)
+    result, _ = calibrator.predict_sequence(pairs, progress=False)
+    report = result.diagnostics["self_calibration"]
+    assert report["constrained"]["fx"], result.warnings
+    assert result.diagnostics["source"]["fx"] == "drive (self-calibration)"
+    error = abs(result.rig.fx / truth.fx - 1)
+    assert error < 0.03 and error < abs(network.rig.fx / truth.fx - 1)
+    assert abs(result.rig.u0 - truth.u0) < 10 and abs(result.rig.v0 - truth.v0) < 10
+    json.dumps(result.to_json(), allow_nan=False)
