@@ -87,7 +87,8 @@ def summarise(rows: list[dict]) -> dict:
             "median_seconds": median([r["seconds"] for r in synth]),
         },
         "real": [
-            {k: r[k] for k in ("name", "frames", "fx", "u0", "v0", "rotation_deg", "constrained", "warnings", "seconds")}
+            {k: r[k] for k in ("name", "frames", "fx", "u0", "v0", "rotation_deg", "constrained", "warnings")}
+            | {"seconds": r["seconds"]}
             for r in rows
             if r["kind"] == "real"
         ],
@@ -178,7 +179,8 @@ def main() -> int:
             names = sorted(f.name for f in (folder / "image_0").iterdir())[:what]
             pairs = [(n, folder / "image_0" / n, folder / "image_1" / n) for n in names]
             truth = kitti_truth(folder)
-        out, seconds = run_sequence(calibrator, [(n, str(a), str(b)) for n, a, b in pairs], {"baseline": truth.baseline})
+        pairs = [(n, str(a), str(b)) for n, a, b in pairs]
+        out, seconds = run_sequence(calibrator, pairs, {"baseline": truth.baseline})
         r = row(name, kind, truth, out, seconds)
         with log.open("a") as f:
             f.write(json.dumps(r) + "\n")

@@ -170,7 +170,7 @@ def test_cvgl_configurations():
 
 
 def test_preset_lookup_and_episode_layout():
-    with pytest.raises(StereocalibError, match="cvgl, driving"):
+    with pytest.raises(StereocalibError, match="cvgl, drive, driving"):
         get_preset("carla")
     fpe = PRESETS["driving"].frames_per_episode
     assert episode_of("driving", 2 * fpe + 3) == (2, 3)
