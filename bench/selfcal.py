@@ -1,4 +1,4 @@
-"""Benchmark of sequence self-calibration (docs/design.md section 6.3): synthetic turning drives of unseen rigs
+"""Benchmark of sequence self-calibration (docs/design.md section 6): synthetic turning drives of unseen rigs
 and the real KITTI sequences of ../shared/data/real.
 
     python bench/selfcal.py [--drives 20] [--out bench/results/selfcal] [--work bench/work]

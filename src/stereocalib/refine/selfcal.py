@@ -1,4 +1,4 @@
-"""Self-calibration of a rectified stereo rig from its own motion over a drive (docs/design.md section 6.3).
+"""Self-calibration of a rectified stereo rig from its own motion over a drive (docs/design.md section 6).
 
 Why it works: triangulating with a wrong focal length stretches depth (Z = fx b / d while X and Y scale with
 1 / d only), so the structure seen in two frames can no longer be moved rigidly onto itself once the rig

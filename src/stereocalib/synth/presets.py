@@ -107,7 +107,7 @@ PRESETS: dict[str, Preset] = {
         turn_probability=0.3,
         far_m=400.0,
     ),
-    # Drives for self-calibration (docs/design.md section 6.3): the driving rigs, 24 close frames an episode
+    # Drives for self-calibration (docs/design.md section 6): the driving rigs, 24 close frames an episode
     # (1.5-2.5 m apart), and every drive turns into a side street part-way along.
     "drive": Preset(
         name="drive",
