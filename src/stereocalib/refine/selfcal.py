@@ -17,13 +17,13 @@ and three parameters per point. Prior values (the network's, with its sigmas) en
 (value - prior) / sigma; known values are held fixed; the aspect a has a prior of 1 +- ``ASPECT_SIGMA`` (square
 pixels) unless fy is known or pixels are declared square (a = 1 exactly).
 
-Solver: :func:`scipy.optimize.least_squares` (trust-region reflective, Huber loss, sparse finite-difference
-Jacobian from the known sparsity: about 13 residual evaluations per Jacobian whatever the number of points).
-It is already a dependency of the core install, handles a few tens of thousands of unknowns in seconds, and gives
-the Jacobian for the covariance; pycolmap's bundle adjuster has no stereo-disparity residual and pyceres would
-add a compiled dependency for the same result. The covariance of the intrinsics is the corresponding block of
-(J^T J)^-1 (measurement noise estimated from the residuals). How much of it the motion supplies — the
-observability — is the data-only information: its sigma per intrinsic (``data_sigma``), compared with the prior's.
+Solver: Levenberg-Marquardt on the Huber cost with central-difference Jacobians (one pair of residual
+evaluations per column kind, whatever the number of points), points and then motions eliminated by their Schur
+complements, so each step solves a system over the intrinsics alone. scipy's ``least_squares`` (trf, sparse
+Jacobian, lsmr) was tried first and stopped 1.6 % off in fx on an exact drive: its inexact inner solve copes
+badly with the dense intrinsics block (docs/design.md section 6). The information of the intrinsics is that
+Schur complement at the solution (noise estimated from the residuals); how much of it the motion supplies, the
+observability, is ``data_sigma``: each intrinsic's sigma with its own prior taken out.
 """
 
 from __future__ import annotations
