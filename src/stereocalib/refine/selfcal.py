@@ -73,6 +73,8 @@ OUTLIER_SIGMAS = 5.0
 FOCAL_GRID = np.geomspace(0.4, 2.5, 29)
 
 INTRINSICS = ("fx", "aspect", "u0", "v0")
+#: Observation keys are frame * KEY_STRIDE + keypoint index.
+KEY_STRIDE = 1 << 32
 
 
 @dataclass
@@ -90,13 +92,18 @@ class StereoFeatures:
 
 @dataclass
 class FramePair:
-    """Points seen in both views of frames i and j: (N, 4) arrays [u_left, v_left, u_right, v_right] in each."""
+    """Points seen in both views of frames i and j: (N, 4) arrays [u_left, v_left, u_right, v_right] in each, and
+    (N, 2) keys (frame, keypoint index) of the observations in frame i and in frame j."""
 
     i: int
     j: int
     first: np.ndarray
     second: np.ndarray
+    keys: np.ndarray
     rotation_deg: float = math.nan
+
+    def subset(self, keep: np.ndarray) -> None:
+        self.first, self.second, self.keys = self.first[keep], self.second[keep], self.keys[keep]
 
 
 @dataclass
@@ -130,18 +137,20 @@ def _sift(image: np.ndarray, features: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ratio_matches(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(M, 2) index pairs of mutual nearest neighbours between descriptor sets that pass the ratio test."""
+    """(M, 2) index pairs of mutual nearest neighbours between descriptor sets (L2) that pass the ratio test;
+    the distances come from one matrix product."""
     if len(a) < 2 or len(b) < 2:
         return np.zeros((0, 2), int)
-    matcher = cv2.BFMatcher(cv2.NORM_L2)
-    forward = matcher.knnMatch(a, b, k=2)
-    backward = {m.queryIdx: m.trainIdx for m in matcher.match(b, a)}
-    pairs = [
-        (m[0].queryIdx, m[0].trainIdx)
-        for m in forward
-        if len(m) == 2 and m[0].distance < RATIO * m[1].distance and backward.get(m[0].trainIdx) == m[0].queryIdx
-    ]
-    return np.array(pairs, dtype=int).reshape(-1, 2)
+    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+    d2 = np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2 * a @ b.T, 0)
+    nearest = np.argpartition(d2, 1, axis=1)[:, :2]
+    first, second = np.take_along_axis(d2, nearest, 1).T
+    swap = first > second
+    best = np.where(swap, nearest[:, 1], nearest[:, 0])
+    first, second = np.minimum(first, second), np.maximum(first, second)
+    rows = np.arange(len(a))
+    keep = (first < RATIO**2 * second) & (np.argmin(d2, axis=0)[best] == rows)
+    return np.stack([rows[keep], best[keep]], axis=1)
 
 
 def stereo_features(left: np.ndarray, right: np.ndarray, features: int = FEATURES) -> StereoFeatures:
@@ -173,7 +182,8 @@ def match_frames(a: StereoFeatures, b: StereoFeatures, i: int = 0, j: int = 1) -
     m = m[keep]
     first = np.hstack([a.left[m[:, 0]], a.right[m[:, 0]]])
     second = np.hstack([b.left[m[:, 1]], b.right[m[:, 1]]])
-    return FramePair(i, j, first, second)
+    keys = np.stack([i * KEY_STRIDE + m[:, 0], j * KEY_STRIDE + m[:, 1]], axis=1)
+    return FramePair(i, j, first, second, keys)
 
 
 # --- the model -----------------------------------------------------------------------------------------------
@@ -211,6 +221,7 @@ class _Problem:
 
     first: np.ndarray  # (N, 4) observations in frame i
     second: np.ndarray  # (N, 4) observations in frame j
+    keys: np.ndarray  # (N, 2) observation keys (FramePair.keys)
     pair_index: np.ndarray  # (N,) which pair each point belongs to
     n_pairs: int
     free: list[str]  # intrinsics optimised, in INTRINSICS order
@@ -380,7 +391,7 @@ def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int =
                 continue
             new_cost, new_r = cost_of(x + step)
             if np.isfinite(new_cost) and new_cost < cost:
-                converged = cost - new_cost < 1e-9 * cost
+                converged = cost - new_cost < 1e-7 * cost
                 x, cost, r = x + step, new_cost, new_r
                 damping = max(damping / 3, 1e-9)
                 improved = True
@@ -441,8 +452,7 @@ def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[Fra
                 best = pair
         if best is not None:
             if len(best.first) > MAX_POINTS:
-                pick = np.sort(np.random.default_rng(best.i).choice(len(best.first), MAX_POINTS, replace=False))
-                best.first, best.second = best.first[pick], best.second[pick]
+                best.subset(np.sort(np.random.default_rng(best.i).choice(len(best.first), MAX_POINTS, replace=False)))
             chosen.append(best)
     return chosen, tried
 
@@ -463,8 +473,9 @@ def _longest_chain(pairs: Sequence[FramePair]) -> tuple[list[FramePair], list[tu
 def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> _Problem:
     first = np.vstack([p.first for p in pairs])
     second = np.vstack([p.second for p in pairs])
+    keys = np.vstack([p.keys for p in pairs])
     index = np.concatenate([np.full(len(p.first), k) for k, p in enumerate(pairs)])
-    return _Problem(first, second, index, len(pairs), free, fixed, prior)
+    return _Problem(first, second, keys, index, len(pairs), free, fixed, prior)
 
 
 def _initial_vector(problem: _Problem, pairs: Sequence[FramePair], intrinsics) -> np.ndarray:
@@ -482,6 +493,7 @@ def _subset(problem: _Problem, x: np.ndarray, keep: np.ndarray) -> tuple[_Proble
     sub = _Problem(
         problem.first[keep],
         problem.second[keep],
+        problem.keys[keep],
         problem.pair_index[keep],
         problem.n_pairs,
         problem.free,
@@ -593,10 +605,13 @@ def self_calibrate(
     r = problem.residuals(x)
 
     k = len(free)
-    information = _intrinsic_information(problem, normal)  # the motion's and the prior's together
     prior_information = np.zeros((k, k))
     for name, (_, s) in prior_terms.items():
         prior_information[free.index(name), free.index(name)] = 1.0 / s**2
+    # A keypoint matched in two pairs enters twice with the same noise: the motion's information counts each
+    # observation once by dividing by the mean reuse (between 1 and 2).
+    reuse = problem.keys.size / len(np.unique(problem.keys))
+    information = (_intrinsic_information(problem, normal) - prior_information) / reuse + prior_information
     posterior = _inverse(information)
     # What the motion alone says of each intrinsic: its marginal with its own prior taken out (the others' kept).
     data = np.diag([_inverse(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)])
@@ -653,6 +668,7 @@ def self_calibrate(
         points=int(len(problem.first)),
         outliers=int((~inlier).sum()),
         noise_px=noise,
+        reuse=reuse,
         rms_px=float(np.sqrt(np.mean(r**2))),
         seconds=time.perf_counter() - t0,
     )
