@@ -65,6 +65,8 @@ MAX_DATA_SIGMA = 0.02
 #: turn, a principal-point shift is nearly a rotation of the camera frame, as a focal-length change is nearly a
 #: rescaling of the translations, and an estimate along those directions follows the noise and the prior's error.
 MIN_ROTATION_DEG = 2.0
+#: A pair whose median |residual| exceeds this multiple of the pairs' median is dropped (wrong motion or matches).
+BAD_PAIR_FACTOR = 3.0
 #: Huber threshold of the adjustment, in noise sigmas.
 HUBER = 2.0
 #: Residuals beyond this many noise sigmas are outliers (dropped before the final solve).
@@ -129,39 +131,41 @@ def grey(image: np.ndarray) -> np.ndarray:
 
 
 def _sift(image: np.ndarray, features: int) -> tuple[np.ndarray, np.ndarray]:
-    sift = cv2.SIFT_create(nfeatures=features, contrastThreshold=SIFT_CONTRAST)
+    sift = cv2.SIFT_create(nfeatures=features, contrastThreshold=SIFT_CONTRAST, enable_precise_upscale=True)
     keypoints, descriptors = sift.detectAndCompute(grey(image), None)
     if descriptors is None or len(keypoints) < 2:
         return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
     return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
 
 
-def _ratio_matches(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(M, 2) index pairs of mutual nearest neighbours between descriptor sets (L2) that pass the ratio test;
-    the distances come from one matrix product."""
+def _ratio_matches(a: np.ndarray, b: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+    """(M, 2) index pairs of mutual nearest neighbours between descriptor sets (L2) that pass the ratio test, among
+    the candidate pairs ``allowed`` (an (len(a), len(b)) mask; default all); distances from one matrix product."""
     if len(a) < 2 or len(b) < 2:
         return np.zeros((0, 2), int)
     a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
     d2 = np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2 * a @ b.T, 0)
+    if allowed is not None:
+        d2 = np.where(allowed, d2, np.inf)
     nearest = np.argpartition(d2, 1, axis=1)[:, :2]
     first, second = np.take_along_axis(d2, nearest, 1).T
-    swap = first > second
-    best = np.where(swap, nearest[:, 1], nearest[:, 0])
+    best = np.where(first > second, nearest[:, 1], nearest[:, 0])
     first, second = np.minimum(first, second), np.maximum(first, second)
     rows = np.arange(len(a))
-    keep = (first < RATIO**2 * second) & (np.argmin(d2, axis=0)[best] == rows)
+    keep = np.isfinite(first) & (first < RATIO**2 * second) & (np.argmin(d2, axis=0)[best] == rows)
     return np.stack([rows[keep], best[keep]], axis=1)
 
 
 def stereo_features(left: np.ndarray, right: np.ndarray, features: int = FEATURES) -> StereoFeatures:
-    """SIFT keypoints of a rectified pair matched left to right on the same row with positive disparity."""
+    """SIFT keypoints of a rectified pair matched left to right among the right keypoints on the same row
+    (|dv| <= MAX_ROW_DIFFERENCE_PX) with disparity >= MIN_DISPARITY_PX: the ratio test runs over those candidates
+    only, so a facade's repeated windows elsewhere in the image do not veto a match."""
     pl, dl = _sift(left, features)
     pr, dr = _sift(right, features)
-    m = _ratio_matches(dl, dr)
-    if len(m):
-        a, b = pl[m[:, 0]], pr[m[:, 1]]
-        keep = (np.abs(a[:, 1] - b[:, 1]) <= MAX_ROW_DIFFERENCE_PX) & (a[:, 0] - b[:, 0] >= MIN_DISPARITY_PX)
-        m = m[keep]
+    allowed = (np.abs(pl[:, None, 1] - pr[None, :, 1]) <= MAX_ROW_DIFFERENCE_PX) & (
+        pl[:, None, 0] - pr[None, :, 0] >= MIN_DISPARITY_PX
+    )
+    m = _ratio_matches(dl, dr, allowed)
     return StereoFeatures(pl[m[:, 0]], pr[m[:, 1]], dl[m[:, 0]])
 
 
@@ -197,6 +201,12 @@ def rotation_matrices(rotvecs: np.ndarray) -> np.ndarray:
     K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
     s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
     return np.eye(3)[None] + s * K + (1 - c) * (K @ K)
+
+
+def rotation_angles_deg(rotvecs: np.ndarray) -> np.ndarray:
+    """Angles [deg, 0..180] of the rotations given by (P, 3) rotation vectors."""
+    R = rotation_matrices(rotvecs)
+    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
 
 
 def project_pair(intrinsics, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
@@ -416,7 +426,11 @@ def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
     X = np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
     K = np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]])
     seen = pair.second[:, :2].copy()
-    ok, rvec, tvec = cv2.solvePnP(X, seen, K, None, flags=cv2.SOLVEPNP_EPNP)
+    # RANSAC (threshold 1 % of the image width: the prior intrinsics may be far off), then all points refined.
+    threshold = 0.01 * max(2.0 * abs(u0), 100.0)
+    ok, rvec, tvec, _ = cv2.solvePnPRansac(
+        X, seen, K, None, iterationsCount=200, reprojectionError=threshold, flags=cv2.SOLVEPNP_EPNP
+    )
     if ok:
         ok, rvec, tvec = cv2.solvePnP(X, seen, K, None, rvec, tvec, True, cv2.SOLVEPNP_ITERATIVE)
     if not ok:
@@ -434,9 +448,10 @@ def _focal_guess(pairs: Sequence[FramePair], intrinsics) -> float:
 
 
 def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[FramePair], int]:
-    """For each frame i, the partner among i + 1 ... i + MAX_GAP that rotated most (by PnP with the prior
-    intrinsics) among those sharing at least MIN_PAIR_POINTS points, capped at MAX_POINTS points; and the number
-    of candidate pairs tried."""
+    """For each frame i, the partner among i + 1 ... i + MAX_GAP that shares the most points (at least
+    MIN_PAIR_POINTS; capped at MAX_POINTS), with its rotation by PnP with the prior intrinsics; and the number of
+    candidate pairs tried. Reliable matches first: the rotation that makes the intrinsics observable comes from
+    the turn itself, frame by frame."""
     chosen: list[FramePair] = []
     tried = 0
     for i in range(len(frames)):
@@ -447,8 +462,8 @@ def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[Fra
             if pair is None:
                 continue
             motion, _ = _initial_motion(pair, intrinsics)
-            pair.rotation_deg = math.degrees(float(np.linalg.norm(motion[:3])))
-            if best is None or pair.rotation_deg > best.rotation_deg + 0.25:
+            pair.rotation_deg = float(rotation_angles_deg(motion[None, :3])[0])
+            if best is None or len(pair.first) > len(best.first):
                 best = pair
         if best is not None:
             if len(best.first) > MAX_POINTS:
@@ -594,9 +609,13 @@ def self_calibrate(
             best = (x, cost)
     x = best[0]
 
-    # Noise from the residuals, outliers dropped, then the final solve at that noise.
-    noise = _noise(problem.residuals(x))
-    inlier = np.all(np.abs(problem.residuals(x)) < OUTLIER_SIGMAS * noise, axis=1)
+    # Noise from the residuals; pairs that fit badly (a wrong motion or wrong matches) and outlying points are
+    # dropped; then the final solve at that noise.
+    r = problem.residuals(x)
+    noise = _noise(r)
+    per_pair = np.array([np.median(np.abs(r[problem.pair_index == p])) for p in range(problem.n_pairs)])
+    bad_pairs = per_pair > BAD_PAIR_FACTOR * np.median(per_pair)
+    inlier = np.all(np.abs(r) < OUTLIER_SIGMAS * noise, axis=1) & ~bad_pairs[problem.pair_index]
     problem, x = _subset(problem, x, inlier)
     x, _, _ = _adjust(problem, x, noise)
     r = problem.residuals(x)
@@ -616,7 +635,7 @@ def self_calibrate(
     # What the motion alone says of each intrinsic: its marginal with its own prior taken out (the others' kept).
     data = np.diag([_inverse(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)])
     _, motions, _ = problem.split(x)
-    rotations = np.degrees(np.linalg.norm(motions[:, :3], axis=1))
+    rotations = rotation_angles_deg(motions[np.unique(problem.pair_index), :3])  # the pairs still used
     diagnostics["rotation_deg"] = {"max": float(rotations.max()), "total": float(rotations.sum())}
     values = dict(zip(free, x[:k]))
     values.update(fixed)
@@ -667,6 +686,7 @@ def self_calibrate(
     diagnostics.update(
         points=int(len(problem.first)),
         outliers=int((~inlier).sum()),
+        dropped_pairs=[[pairs[k].i, pairs[k].j] for k in np.flatnonzero(bad_pairs)],
         noise_px=noise,
         reuse=reuse,
         rms_px=float(np.sqrt(np.mean(r**2))),

@@ -108,7 +108,7 @@ PRESETS: dict[str, Preset] = {
         far_m=400.0,
     ),
     # Drives for self-calibration (docs/design.md section 6): the driving rigs, 24 close frames an episode
-    # (1.5-2.5 m apart), and every drive turns into a side street part-way along.
+    # (0.8-1.2 m apart, as a car at 30-40 km/h filmed at 10 Hz), centred on a turn into a side street.
     "drive": Preset(
         name="drive",
         size=(640, 320),
@@ -126,7 +126,7 @@ PRESETS: dict[str, Preset] = {
         pitch_deg=(-8.0, 15.0),
         yaw_deg=(-5.0, 5.0),
         roll_deg=(-3.0, 3.0),
-        frame_step_m=(1.5, 2.5),
+        frame_step_m=(0.8, 1.2),
         turn_probability=1.0,
         far_m=400.0,
         center_turn=True,
