@@ -50,7 +50,7 @@ MIN_DISPARITY_PX = 0.5
 MAX_GAP = 4
 #: Matches (four views each) a frame pair needs to be used; pairs with more keep a random ``MAX_POINTS`` of them.
 MIN_PAIR_POINTS = 20
-MAX_POINTS = 400
+MAX_POINTS = 250
 #: Frame pairs the bundle adjustment needs.
 MIN_PAIRS = 3
 #: Prior sigma of the aspect fy / fx (square pixels, to a fraction of a percent on real sensors).
