@@ -106,3 +106,29 @@ def test_a_rendered_turning_drive_through_the_calibrator():
     assert error < 0.03 and error < abs(network.rig.fx / truth.fx - 1)
     assert abs(result.rig.u0 - truth.u0) < 10 and abs(result.rig.v0 - truth.v0) < 10
     json.dumps(result.to_json(), allow_nan=False)
+
+
+def test_predict_on_a_rendered_sequence_folder_with_refine(tmp_path):
+    """The command line in sequence mode with --refine and a known baseline: exit 0, a readable summary, JSON."""
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    from stereocalib.synth.render import render_sample
+
+    for side in ("L", "R"):
+        (tmp_path / side).mkdir()
+    for k in range(8, 13):  # across the turn of drive 3
+        s = render_sample("drive", 3, k, size=(320, 160))
+        Image.fromarray(s.left).save(tmp_path / "L" / f"{k:06d}.png")
+        Image.fromarray(s.right).save(tmp_path / "R" / f"{k:06d}.png")
+    out = tmp_path / "calib.json"
+    cmd = [sys.executable, "-m", "stereocalib", "predict", "--left-dir", tmp_path / "L", "--right-dir", tmp_path / "R"]
+    r = subprocess.run([*map(str, cmd), "--refine", "--known", f"baseline={s.rig.baseline}", "--out", str(out)],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode in (0, 3), r.stderr
+    assert "Traceback" not in r.stderr and "stereocalib predict:" in r.stderr
+    result = json.loads(out.read_text())
+    assert result["diagnostics"]["refine"]["frames"] >= 1
+    assert "self_calibration" in result["diagnostics"]

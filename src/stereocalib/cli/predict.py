@@ -119,8 +119,17 @@ def summary(result, what: str) -> str:
         lines.append(f"  {name:<10}{value * scale:>12.4f}{sigma_text:>12} {unit}{band}")
     lines.append(f"  {'hfov':<10}{result.hfov_deg:>12.4f}{'':>12} deg")
     lines.append(f"  1-sigma from: {result.diagnostics.get('uncertainty_source')}; see `stereocalib predict --help`")
+    drive = result.diagnostics.get("self_calibration")
+    if drive and any(drive["constrained"].values()):
+        names = ", ".join(n for n, used in drive["constrained"].items() if used)
+        lines.append(
+            f"  self-calibrated from the drive: {names} ({drive['pairs']} frame pairs, largest rotation "
+            f"{drive['rotation_deg']['max']:.1f} deg, residual {drive['noise_px']:.2f} px)"
+        )
     fit = result.diagnostics.get("refine")
-    if fit and fit["used"]:
+    if fit and "frames" in fit and fit["reliable"]:
+        lines.append(f"  refined by the ground planes of {fit['reliable']} of {fit['frames']} frames")
+    elif fit and fit.get("used"):
         lines.append(
             f"  refined by the ground plane: inlier ratio {fit['inlier_ratio']:.2f}, residual "
             f"{fit['residual_m'] * 100:.1f} cm"
