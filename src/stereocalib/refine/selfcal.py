@@ -60,19 +60,29 @@ ASPECT_SIGMA = 0.005
 #: not used: along a nearly degenerate direction the cost is flat far beyond its local curvature (a straight
 #: drive's fx), so a linearised sigma would promise what the drive does not hold.
 CONSTRAINED_FRACTION = 0.5
-MAX_DATA_SIGMA = 0.02
+MAX_DATA_SIGMA = 0.05
 #: Largest rotation between paired frames (deg) below which the drive is too straight for any intrinsic: without a
 #: turn, a principal-point shift is nearly a rotation of the camera frame, as a focal-length change is nearly a
 #: rescaling of the translations, and an estimate along those directions follows the noise and the prior's error.
 MIN_ROTATION_DEG = 2.0
 #: A pair whose median |residual| exceeds this multiple of the pairs' median is dropped (wrong motion or matches).
 BAD_PAIR_FACTOR = 3.0
+#: Groups of pairs of the jackknife that checks the formal sigmas.
+JACKKNIFE_GROUPS = 5
 #: Huber threshold of the adjustment, in noise sigmas.
 HUBER = 2.0
+#: Cauchy scale of the first solves [px of a point's RMS residual]: points far beyond it barely count.
+CAUCHY = 1.0
+#: The adjustment stops when a step lowers the cost by less than this fraction.
+TOLERANCE = 1e-7
 #: Residuals beyond this many noise sigmas are outliers (dropped before the final solve).
 OUTLIER_SIGMAS = 5.0
-#: Focal lengths tried to initialise the adjustment: prior fx times these factors.
+#: Focal lengths tried to initialise the adjustment: prior fx times FOCAL_GRID by PnP; then a profile of held
+#: adjustments from that guess in steps of PROFILE_STEP (relative) over PROFILE_RANGE, on PROFILE_POINTS a pair.
 FOCAL_GRID = np.geomspace(0.4, 2.5, 29)
+PROFILE_STEP = 0.04
+PROFILE_RANGE = (0.6, 1.7)
+PROFILE_POINTS = 80
 
 INTRINSICS = ("fx", "aspect", "u0", "v0")
 #: Observation keys are frame * KEY_STRIDE + keypoint index.
@@ -289,14 +299,19 @@ class _Problem:
         return np.searchsorted(self.pair_index, np.arange(self.n_pairs))
 
 
-def _huber_weights(r: np.ndarray, delta: float) -> np.ndarray:
-    a = np.abs(r)
-    return np.where(a <= delta, 1.0, delta / np.maximum(a, 1e-300))
-
-
-def _huber_cost(r: np.ndarray, delta: float) -> float:
-    a = np.abs(r)
-    return float(np.sum(np.where(a <= delta, 0.5 * a**2, delta * (a - 0.5 * delta))))
+def _robust(r: np.ndarray, loss: str) -> tuple[float, np.ndarray]:
+    """(cost, IRLS weights (N, 8)) of normalised residuals (N, 8). ``huber``: per coordinate, threshold
+    ``HUBER``. ``cauchy``: per point, on the squared norm e2 of its eight residuals with scale ``CAUCHY`` (a wrong
+    match is wrong in every coordinate, and Cauchy all but ignores it); used to find the basin before outliers
+    are known."""
+    if loss == "huber":
+        a = np.abs(r)
+        cost = np.where(a <= HUBER, 0.5 * a**2, HUBER * (a - 0.5 * HUBER))
+        return float(cost.sum()), np.where(a <= HUBER, 1.0, HUBER / np.maximum(a, 1e-300))
+    e2 = np.sum(r**2, axis=1)
+    c2 = CAUCHY**2 * r.shape[1]
+    cost = 0.5 * c2 * np.log1p(e2 / c2)
+    return float(cost.sum()), np.broadcast_to((1.0 / (1.0 + e2 / c2))[:, None], r.shape)
 
 
 def _per_pair(problem: _Problem, values: np.ndarray) -> np.ndarray:
@@ -323,11 +338,13 @@ class _Normal:
     cross: np.ndarray  # (N, 3, k + 6)
 
 
-def _normal_equations(problem: _Problem, x: np.ndarray, residuals_px: np.ndarray, noise_px: float) -> _Normal:
-    """Normal equations of the Huber cost of residuals / noise (IRLS weights), prior included."""
+def _normal_equations(
+    problem: _Problem, x: np.ndarray, residuals_px: np.ndarray, noise_px: float, loss: str = "huber"
+) -> _Normal:
+    """Normal equations of the robust cost of residuals / noise (IRLS weights, :func:`_robust`), prior included."""
     camera, point = (j / noise_px for j in problem.jacobians(x))
     r = residuals_px / noise_px
-    w = _huber_weights(r, HUBER)
+    _, w = _robust(r, loss)
     point_w = np.swapaxes(point * w[:, :, None], 1, 2)  # (N, 3, 8)
     camera_w = np.swapaxes(camera * w[:, :, None], 1, 2)  # (N, k + 6, 8)
     k = problem.k
@@ -380,18 +397,18 @@ def _step(problem: _Problem, normal: _Normal, damping: float) -> np.ndarray:
     return np.concatenate([d_theta, d_motion.ravel(), d_point.ravel()])
 
 
-def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int = 50):
-    """Levenberg-Marquardt with points and motions eliminated; Huber loss at ``HUBER`` noise sigmas. -> (x, cost,
-    normal equations at the solution)."""
+def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int = 50, loss: str = "huber"):
+    """Levenberg-Marquardt with points and motions eliminated, on the robust cost ``loss`` (:func:`_robust`) of
+    residuals / noise. -> (x, cost, normal equations at the solution)."""
 
     def cost_of(x):
         r = problem.residuals(x)
-        return _huber_cost(r / noise_px, HUBER) + 0.5 * float(np.sum(problem.prior_residuals(x) ** 2)), r
+        return _robust(r / noise_px, loss)[0] + 0.5 * float(np.sum(problem.prior_residuals(x) ** 2)), r
 
     cost, r = cost_of(x)
     damping = 1e-3
     for _ in range(iterations):
-        normal = _normal_equations(problem, x, r, noise_px)
+        normal = _normal_equations(problem, x, r, noise_px, loss)
         improved = converged = False
         while damping < 1e8:
             try:
@@ -401,7 +418,7 @@ def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int =
                 continue
             new_cost, new_r = cost_of(x + step)
             if np.isfinite(new_cost) and new_cost < cost:
-                converged = cost - new_cost < 1e-7 * cost
+                converged = cost - new_cost < TOLERANCE * cost
                 x, cost, r = x + step, new_cost, new_r
                 damping = max(damping / 3, 1e-9)
                 improved = True
@@ -409,7 +426,23 @@ def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int =
             damping *= 4
         if not improved or converged:
             break
-    return x, cost, _normal_equations(problem, x, r, noise_px)
+    return x, cost, _normal_equations(problem, x, r, noise_px, loss)
+
+
+def _jackknife_variance(problem: _Problem, x: np.ndarray, noise_px: float) -> np.ndarray:
+    """Delete-a-group jackknife variance of the free intrinsics: the pairs are dealt into JACKKNIFE_GROUPS groups
+    (pair k into group k mod G), each left out in turn and the adjustment rerun from ``x``. Zeros if fewer pairs."""
+    used = np.unique(problem.pair_index)
+    groups = min(JACKKNIFE_GROUPS, len(used))
+    if groups < 3 or problem.k == 0:
+        return np.zeros(problem.k)
+    estimates = []
+    for g in range(groups):
+        keep = np.isin(problem.pair_index, used[g::groups], invert=True)
+        sub, x0 = _subset(problem, x, keep)
+        estimates.append(_adjust(sub, x0, noise_px, iterations=20)[0][: problem.k])
+    estimates = np.array(estimates)
+    return (groups - 1) / groups * np.sum((estimates - estimates.mean(axis=0)) ** 2, axis=0)
 
 
 def _intrinsic_information(problem: _Problem, normal: _Normal) -> np.ndarray:
@@ -445,6 +478,31 @@ def _focal_guess(pairs: Sequence[FramePair], intrinsics) -> float:
     fx, aspect, u0, v0 = intrinsics
     costs = [sum(_initial_motion(p, (fx * s, aspect, u0, v0))[1] for p in pairs) for s in FOCAL_GRID]
     return float(fx * FOCAL_GRID[int(np.argmin(costs))])
+
+
+def _profiled_focal(pairs: Sequence[FramePair], intrinsics, fixed: dict[str, float]) -> float:
+    """The fx with the lowest held-adjustment cost on a continuation profile around the PnP guess (see
+    :func:`self_calibrate`)."""
+    rng = np.random.default_rng(0)
+    subset = []
+    for p in pairs:
+        keep = np.sort(rng.choice(len(p.first), min(PROFILE_POINTS, len(p.first)), replace=False))
+        subset.append(FramePair(p.i, p.j, p.first[keep], p.second[keep], p.keys[keep], p.rotation_deg))
+    guess = _focal_guess(subset, intrinsics)
+    up = int(math.log(PROFILE_RANGE[1]) / math.log1p(PROFILE_STEP))
+    down = int(-math.log(PROFILE_RANGE[0]) / math.log1p(PROFILE_STEP))
+    profile: dict[float, float] = {}
+    for direction, steps in ((1, up), (-1, down)):
+        x = None
+        for n in range(steps + 1):
+            f = guess * (1 + PROFILE_STEP) ** (direction * n)
+            values = {**dict(zip(INTRINSICS, intrinsics)), **fixed, "fx": f}
+            held = _problem(subset, [], values, {})
+            if x is None:
+                x = _initial_vector(held, subset, tuple(values[k] for k in INTRINSICS))
+            x, cost, _ = _adjust(held, x, 1.0, iterations=20, loss="cauchy")
+            profile[f] = cost
+    return min(profile, key=profile.get)
 
 
 def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[FramePair], int]:
@@ -599,15 +657,19 @@ def self_calibrate(
         prior_terms["aspect"] = (1.0, ASPECT_SIGMA)
     free = [n for n in INTRINSICS if n not in fixed]
 
-    # Start from the focal length the motions prefer (the prior may be far off) and from the prior; keep the better.
+    # The start. The joint cost has shallow local minima, and a motion started in the wrong basin bends the
+    # intrinsics to fit it, so fx is first profiled: motions and points are adjusted with the intrinsics held
+    # (Cauchy loss, PROFILE_POINTS a pair), stepping fx by PROFILE_STEP from the PnP guess up and down, each step
+    # warm-started from its neighbour so the motions follow fx smoothly. The joint adjustment starts from the
+    # profile's minimum (or from the prior when fx is not free).
     problem = _problem(pairs, free, fixed, prior_terms)
-    starts = [_focal_guess(pairs, intrinsics), intrinsics[0]] if "fx" in free else [intrinsics[0]]
-    best = None
-    for f0 in dict.fromkeys(starts):
-        x, cost, _ = _adjust(problem, _initial_vector(problem, pairs, (f0, *intrinsics[1:])), 1.0)
-        if best is None or cost < best[1]:
-            best = (x, cost)
-    x = best[0]
+    initial = intrinsics
+    if "fx" in free:
+        initial = (_profiled_focal(pairs, intrinsics, fixed), *intrinsics[1:])
+    held = _problem(pairs, [], {**dict(zip(INTRINSICS, initial)), **fixed}, {})
+    x, _, _ = _adjust(held, _initial_vector(held, pairs, initial), 1.0, loss="cauchy")
+    x = np.concatenate([[dict(zip(INTRINSICS, initial))[n] for n in free], x])
+    x, _, _ = _adjust(problem, x, 1.0, loss="cauchy")
 
     # Noise from the residuals; pairs that fit badly (a wrong motion or wrong matches) and outlying points are
     # dropped; then the final solve at that noise.
@@ -634,6 +696,13 @@ def self_calibrate(
     posterior = _inverse(information)
     # What the motion alone says of each intrinsic: its marginal with its own prior taken out (the others' kept).
     data = np.diag([_inverse(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)])
+    # The formal covariance knows only the noise; wrong matches that survive, moving objects and a pair's own
+    # quirks make the estimate scatter more. A delete-a-group jackknife over the pairs measures that scatter; the
+    # larger of the two is reported.
+    spread = _jackknife_variance(problem, x, noise)
+    for c in range(k):
+        posterior[c, c] = max(posterior[c, c], spread[c])
+        data[c, c] = max(data[c, c], spread[c])
     _, motions, _ = problem.split(x)
     rotations = rotation_angles_deg(motions[np.unique(problem.pair_index), :3])  # the pairs still used
     diagnostics["rotation_deg"] = {"max": float(rotations.max()), "total": float(rotations.sum())}
