@@ -62,7 +62,7 @@ def test_a_straight_drive_warns_and_keeps_the_prior():
     r = self_calibrate(drive(0.0), PRIOR, PRIOR_SIGMA, W)
     assert r.values == PRIOR and r.sigma == PRIOR_SIGMA
     assert not any(r.constrained.values())
-    assert len(r.warnings) == 1 and "nearly straight" in r.warnings[0] and "fx" in r.warnings[0]
+    assert len(r.warnings) == 1 and "nearly straight" in r.warnings[0] and "fx, u0, v0" in r.warnings[0]
 
 
 def test_known_values_are_held_and_square_pixels_tie_fy_to_fx():

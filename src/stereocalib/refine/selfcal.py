@@ -744,13 +744,11 @@ def self_calibrate(
     if "fx" in loose and "fy" not in known:
         out["fy"], sigma["fy"] = start["fy"], fallback_sigma["fy"]
     if loose:
-        why = f"the largest rotation between paired frames is {max_rot:.1f} deg"
-        if max_rot < MIN_ROTATION_DEG:
-            why = f"the drive is nearly straight ({why})"
+        why = "the drive is nearly straight" if max_rot < MIN_ROTATION_DEG else "its motion pins them too loosely"
         warnings.append(
-            f"the drive's motion does not constrain {', '.join(loose)} ({why}): "
-            + ("they come" if len(loose) > 1 else "it comes")
-            + " from the network with its sigma"
+            f"no self-calibration of {', '.join(loose)}: {why} (largest rotation between paired frames "
+            f"{max_rot:.1f} deg; a turn is needed); {'they come' if len(loose) > 1 else 'it comes'} from the network "
+            "with its sigma"
         )
     diagnostics.update(
         points=int(len(problem.first)),
