@@ -58,11 +58,13 @@ def test_a_turning_drive_gives_the_intrinsics(turning):
     assert r.diagnostics["rotation_deg"]["max"] > 5.0
 
 
-def test_a_straight_drive_warns_and_keeps_the_prior():
-    r = self_calibrate(drive(0.0), PRIOR, PRIOR_SIGMA, W)
+@pytest.mark.parametrize("turn_deg", [0.0, 6.0])  # 6 deg over 4 frames: 1.5 deg a pair, adjusted, then refused
+def test_a_straight_drive_warns_and_keeps_the_prior(turn_deg):
+    r = self_calibrate(drive(turn_deg), PRIOR, PRIOR_SIGMA, W)
     assert r.values == PRIOR and r.sigma == PRIOR_SIGMA
     assert not any(r.constrained.values())
-    assert len(r.warnings) == 1 and "nearly straight" in r.warnings[0] and "fx, u0, v0" in r.warnings[0]
+    assert len(r.warnings) == 1 and "nearly straight" in r.warnings[0]
+    assert ("noise_px" in r.diagnostics) == (turn_deg > 0)  # the straight one is not even adjusted
 
 
 def test_known_values_are_held_and_square_pixels_tie_fy_to_fx():

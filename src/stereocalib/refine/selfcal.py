@@ -629,11 +629,20 @@ def self_calibrate(
         "rotation_deg": {"max": max(rotations, default=0.0), "total": float(np.sum(rotations))},
     }
     fallback_sigma = {n: (0.0 if n in known else float(prior_sigma.get(n, math.inf))) for n in names}
+    warning = None
     if len(pairs) < MIN_PAIRS:
         warning = (
             f"self-calibration skipped: only {len(pairs)} frame pair(s) share {MIN_PAIR_POINTS}+ matched points "
             f"(need {MIN_PAIRS}); the intrinsics come from the network"
         )
+    elif diagnostics["rotation_deg"]["max"] < MIN_ROTATION_DEG / 2:
+        # Far too straight for any intrinsic (see MIN_ROTATION_DEG): the adjustment could only end at the prior.
+        warning = (
+            "no self-calibration of the intrinsics: the drive is nearly straight (largest rotation between paired "
+            f"frames {diagnostics['rotation_deg']['max']:.1f} deg by PnP; a turn is needed); they come from the "
+            "network with its sigma"
+        )
+    if warning:
         return SelfCalibration(
             values=start,
             sigma=fallback_sigma,
