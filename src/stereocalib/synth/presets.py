@@ -25,6 +25,7 @@ the code) and stored in radians in every :class:`~stereocalib.StereoRig`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -107,30 +108,6 @@ PRESETS: dict[str, Preset] = {
         turn_probability=0.3,
         far_m=400.0,
     ),
-    # Drives for self-calibration (docs/design.md section 6): the driving rigs, 24 close frames an episode
-    # (0.8-1.2 m apart, as a car at 30-40 km/h filmed at 10 Hz), centred on a turn into a side street.
-    "drive": Preset(
-        name="drive",
-        size=(640, 320),
-        frames_per_episode=24,
-        towns=(1, 2),
-        rectified=True,
-        configs=0,
-        hfov_deg=(40.0, 120.0),
-        fy_over_fx=(1.0, 1.0),
-        principal_offset=0.03,
-        baseline=(0.1, 0.8),
-        tx=(0.0, 2.5),
-        ty=(-0.5, 0.5),
-        tz=(1.0, 2.5),
-        pitch_deg=(-8.0, 15.0),
-        yaw_deg=(-5.0, 5.0),
-        roll_deg=(-3.0, 3.0),
-        frame_step_m=(0.8, 1.2),
-        turn_probability=1.0,
-        far_m=400.0,
-        center_turn=True,
-    ),
     "cvgl": Preset(
         name="cvgl",
         size=(112, 112),
@@ -155,6 +132,20 @@ PRESETS: dict[str, Preset] = {
         mount_origin_height=0.4,
     ),
 }
+
+
+# Drives for self-calibration (docs/design.md section 6): the driving rigs with square pixels, 24 close frames an
+# episode (0.8-1.2 m apart, as a car at 30-40 km/h filmed at 10 Hz), centred on a turn into a side street.
+PRESETS["drive"] = dataclasses.replace(
+    PRESETS["driving"],
+    name="drive",
+    size=(640, 320),
+    frames_per_episode=24,
+    fy_over_fx=(1.0, 1.0),
+    frame_step_m=(0.8, 1.2),
+    turn_probability=1.0,
+    center_turn=True,
+)
 
 
 def get_preset(name: str) -> Preset:
