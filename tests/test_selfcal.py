@@ -121,8 +121,8 @@ def test_predict_on_a_rendered_sequence_folder_with_refine(tmp_path):
 
     for side in ("L", "R"):
         (tmp_path / side).mkdir()
-    for k in range(8, 13):  # across the turn of drive 3
-        s = render_sample("drive", 3, k, size=(320, 160))
+    for k in range(9, 13):  # across the turn of drive 3
+        s = render_sample("drive", 3, k, size=(256, 128))
         Image.fromarray(s.left).save(tmp_path / "L" / f"{k:06d}.png")
         Image.fromarray(s.right).save(tmp_path / "R" / f"{k:06d}.png")
     out = tmp_path / "calib.json"

@@ -3,7 +3,8 @@
 Example: ``stereocalib generate --preset driving --pairs 6000 --size 224x112 --seed 0 --workers 2 --out data/d``.
 Rerunning the same command continues an interrupted run; a folder holding another preset, seed, size, antialias
 or split protocol is refused. ``--from SOURCE --split P --out DIR`` reuses a finished dataset's rendered images
-(hard links) under another split protocol instead of rendering them again.
+(hard links) under another split protocol instead of rendering them again. ``--shard K/N`` renders part K of N
+(any scheduler: one task each), and ``--merge PART ... --out DIR`` joins the parts into the folder one run writes.
 """
 
 from __future__ import annotations
@@ -35,6 +36,20 @@ def register(sub) -> None:
         default=None,
         help="a finished dataset folder whose images to reuse under --split (preset, seed, size, pairs come from it)",
     )
+    p.add_argument(
+        "--shard",
+        default=None,
+        metavar="K/N",
+        help="render only part K (0 .. N-1) of N of the dataset into --out, e.g. one task of a Slurm array; "
+        "join the N folders with --merge",
+    )
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        default=None,
+        metavar="PART",
+        help="join the finished --shard folders PART ... into --out: the folder one run would write",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -44,6 +59,14 @@ def parse_size(text: str) -> tuple[int, int]:
     match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not match or min(int(match[1]), int(match[2])) < 1:
         raise StereocalibError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 224x112")
+    return int(match[1]), int(match[2])
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """'K/N' -> (K, N): part K (from 0) of N."""
+    match = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", text)
+    if not match or not 0 <= int(match[1]) < int(match[2]):
+        raise StereocalibError(f"--shard {text!r}: expected K/N with 0 <= K < N, e.g. 0/4 for the first of four parts")
     return int(match[1]), int(match[2])
 
 
@@ -60,6 +83,11 @@ def _integer(text: str, option: str, minimum: int) -> int:
 def run(args) -> int:
     from stereocalib.synth.splits import check_protocol
 
+    if args.merge is not None:
+        from stereocalib.synth.writer import merge_shards
+
+        print(merge_shards(args.merge, args.out, progress=not args.quiet).line())
+        return 0
     if args.source is not None:
         from stereocalib.synth.writer import resplit_dataset
 
@@ -74,6 +102,7 @@ def run(args) -> int:
         "split": check_protocol(args.split),
         "workers": _integer(args.workers, "--workers", 1),
         "antialias": _integer(args.antialias, "--antialias", 1),
+        "shard": parse_shard(args.shard) if args.shard is not None else None,
     }
     from stereocalib.synth.writer import write_dataset
 

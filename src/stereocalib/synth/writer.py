@@ -328,7 +328,10 @@ def _check_folder(root: Path, meta: dict[str, Any]) -> None:
             )
         return
     old = read_meta(root)
-    diffs = [f"{k} {json.dumps(old.get(k))} (asked {json.dumps(meta[k])})" for k in IDENTITY if old.get(k) != meta[k]]
+    keys = (*IDENTITY, "shard")
+    diffs = [
+        f"{k} {json.dumps(old.get(k))} (asked {json.dumps(meta.get(k))})" for k in keys if old.get(k) != meta.get(k)
+    ]
     if diffs:
         raise StereocalibError(
             f"{root}: holds another dataset: {'; '.join(diffs)}; use another --out folder "
@@ -406,12 +409,15 @@ def write_dataset(
     render: RenderFn | None = None,
     progress: bool = True,
     chunk: int = CHUNK,
+    shard: tuple[int, int] | None = None,
 ) -> WriteSummary:
     """Render pairs 0..pairs-1 of (preset, seed) at ``size`` = (W, H) into ``root``, resuming a previous run.
 
     ``render`` has the signature of :func:`stereocalib.synth.render.render_samples` (the default); ``workers``
     processes render chunks of ``chunk`` pairs; ``split`` is the protocol of :mod:`stereocalib.synth.splits`.
-    Files are byte-identical for any ``workers`` and across interrupted and resumed runs.
+    Files are byte-identical for any ``workers`` and across interrupted and resumed runs. ``shard`` = (k, n):
+    only part k (0-based) of n, the pairs of :func:`shard_range`; :func:`merge_shards` joins the n parts into the
+    folder one run writes.
     """
     render = render or _default_render()
     spec = get_preset(preset)
@@ -436,6 +442,7 @@ def write_dataset(
         )
     if int(antialias) > 4:
         raise StereocalibError(f"antialias {antialias}: at most 4 samples per axis")
+    lo, hi = shard_range(int(pairs), shard) if shard is not None else (0, int(pairs))
     root = Path(root)
     meta: dict[str, Any] = {
         "format": FORMAT,
@@ -450,18 +457,20 @@ def write_dataset(
         "pairs": int(pairs),
         "complete": False,
     }
+    if shard is not None:
+        meta["shard"] = {"index": int(shard[0]), "count": int(shard[1]), "range": [lo, hi]}
     _check_folder(root, meta)
     for kind in KINDS:
         (root / kind).mkdir(parents=True, exist_ok=True)
     _remove_stale_temporaries(root)
     atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
 
-    done = [i for i in range(pairs) if _finished(root, i)]
+    done = [i for i in range(lo, hi) if _finished(root, i)]
     rows = {i: _row_from_camera(pair_paths(root, pair_id(i))["camera"]) for i in done}
-    todo = [i for i in range(pairs) if i not in rows]
+    todo = [i for i in range(lo, hi) if i not in rows]
     chunks = [todo[k : k + chunk] for k in range(0, len(todo), chunk)]
     start = time.perf_counter()
-    bar = tqdm(total=pairs, initial=len(done), unit="pair", desc=f"generate {preset}", disable=not progress)
+    bar = tqdm(total=hi - lo, initial=len(done), unit="pair", desc=f"generate {preset}", disable=not progress)
     try:
         job = functools.partial(
             _render_chunk,
@@ -488,7 +497,84 @@ def write_dataset(
     meta.update(complete=True, timings={"seconds": round(seconds, 3), "rendered": len(todo), "workers": workers})
     atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
     counts = {s: sum(r["split"] == s for r in rows.values()) for s in SPLITS}
-    return WriteSummary(root, pairs, len(todo), len(done), seconds, counts)
+    return WriteSummary(root, hi - lo, len(todo), len(done), seconds, counts)
+
+
+def shard_range(pairs: int, shard: tuple[int, int]) -> tuple[int, int]:
+    """Pairs [lo, hi) of part k of n: contiguous, sizes differing by at most one, so episodes stay together."""
+    k, n = int(shard[0]), int(shard[1])
+    if n < 1 or not 0 <= k < n:
+        raise StereocalibError(f"shard {k}/{n}: expected K/N with 0 <= K < N (parts are numbered from 0)")
+    if n > pairs:
+        raise StereocalibError(f"shard {k}/{n}: more parts than the {pairs} pairs")
+    return k * pairs // n, (k + 1) * pairs // n
+
+
+@_one_writer
+def merge_shards(parts: list[str | os.PathLike], root: str | os.PathLike, progress: bool = True) -> WriteSummary:
+    """The folder a single :func:`write_dataset` run writes, from the finished parts of a sharded one: every
+    part must be complete and of the same run, and together they must cover each pair exactly once. Files are
+    hard-linked (copied where links are impossible); labels.csv and meta.json are written as a single run writes
+    them (meta.json differs only in ``timings``). Resumable."""
+    parts, root = [Path(p) for p in parts], Path(root)
+    if not parts:
+        raise StereocalibError("no shard folders to merge")
+    metas = [read_meta(p) for p in parts]
+    first = metas[0]
+    for part, meta in zip(parts, metas):
+        if "shard" not in meta:
+            raise StereocalibError(f"{part}: not a shard (its meta.json has no shard); give the --shard folders")
+        if not meta.get("complete"):
+            raise StereocalibError(f"{part}: unfinished shard; rerun its `stereocalib generate --shard` to finish it")
+        diffs = [k for k in (*IDENTITY, "pairs") if meta.get(k) != first.get(k)]
+        if diffs or meta["shard"]["count"] != first["shard"]["count"]:
+            raise StereocalibError(f"{part}: another run than {parts[0]} (differs in {', '.join(diffs) or 'count'})")
+    count, pairs = first["shard"]["count"], int(first["pairs"])
+    indices = sorted(m["shard"]["index"] for m in metas)
+    if indices != list(range(count)):
+        missing = sorted(set(range(count)) - set(indices))
+        twice = sorted({i for i in indices if indices.count(i) > 1})
+        raise StereocalibError(
+            f"shards of {count} parts: "
+            + "; ".join(
+                ([f"missing {', '.join(map(str, missing))}"] if missing else [])
+                + ([f"given twice {', '.join(map(str, twice))}"] if twice else [])
+            )
+        )
+    meta = {k: v for k, v in first.items() if k not in ("shard", "timings")}
+    meta["complete"] = False
+    _check_folder(root, meta)
+    if any(root.resolve() == p.resolve() for p in parts):
+        raise StereocalibError(f"{root}: is one of the shards; choose another --out folder")
+    for kind in KINDS:
+        (root / kind).mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(root)
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    start = time.perf_counter()
+    owner = {}
+    for part, m in zip(parts, metas):
+        owner.update(dict.fromkeys(range(*m["shard"]["range"]), part))
+    rows, done = {}, 0
+    for index in tqdm(range(pairs), unit="pair", desc="merge", disable=not progress):
+        target = pair_paths(root, pair_id(index))
+        if not _finished(root, index):
+            if not _finished(owner[index], index):
+                raise StereocalibError(
+                    f"{owner[index]}: pair {pair_id(index)} missing or truncated; rerun its `stereocalib generate "
+                    "--shard` to repair it"
+                )
+            origin = pair_paths(owner[index], pair_id(index))
+            for kind in KINDS:
+                _link_or_copy(origin[kind], target[kind])
+        else:
+            done += 1
+        rows[index] = _row_from_camera(target["camera"])
+    write_labels(root, rows)
+    seconds = time.perf_counter() - start
+    meta.update(complete=True, timings={"seconds": round(seconds, 3), "rendered": 0, "merged_shards": count})
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    counts = {s: sum(r["split"] == s for r in rows.values()) for s in SPLITS}
+    return WriteSummary(root, pairs, 0, done, seconds, counts)
 
 
 def _link_or_copy(source: Path, target: Path) -> None:
