@@ -116,3 +116,17 @@ def test_a_sequence_reports_its_rectification_health(pair):
     drifted = np.roll(right, 1, axis=0)
     fused, _ = Calibrator.load().predict_sequence([(left, drifted), (left, drifted)], progress=False)
     assert any("rectification has drifted" in w for w in fused.warnings)
+
+
+def test_a_self_calibrated_sequence_measures_its_health_from_the_same_sift_matches(pair):
+    """Four frames or more: the rectification health comes from the self-calibration's SIFT features (ungated
+    matches), and a 1 px vertical shift of the right image (0.16 deg of tilt here) still reads as drift."""
+    left, right = pair
+    fused, _ = Calibrator.load().predict_sequence([(left, right)] * 4, progress=False)
+    report = fused.diagnostics["rectification"]
+    assert report["matcher"] == "sift" and report["frames"] == 4 and report["rotation_deg"] < 0.05
+    drifted = np.roll(right, 1, axis=0)
+    fused, _ = Calibrator.load().predict_sequence([(left, drifted)] * 4, progress=False)
+    report = fused.diagnostics["rectification"]
+    assert report["matcher"] == "sift" and any("rectification has drifted" in w for w in fused.warnings)
+    assert abs(report["tilt_deg"] + 0.16) < 0.05

@@ -151,21 +151,24 @@ def _images(pairs: Sequence, step: int = 1):
     return ((as_rgb(a, "left image"), as_rgb(b, "right image")) for a, b in list(pairs)[::step])
 
 
-def self_calibrated(
-    estimate: Calibration, pairs: Sequence, known: Mapping[str, float], square_pixels: bool, progress: bool = False
-) -> Calibration:
-    """A sequence's fused estimate with the intrinsics its motion constrains replaced by the self-calibration's
-    (:func:`stereocalib.refine.selfcal.self_calibrate`, the estimate as prior); its report in
-    ``diagnostics["self_calibration"]``, its warnings joined."""
+def sequence_features(pairs: Sequence, progress: bool = False) -> list:
+    """SIFT stereo features of every (left, right) pair (:func:`stereocalib.refine.selfcal.stereo_features`)."""
     from tqdm import tqdm
 
-    from stereocalib.refine.selfcal import MIN_PAIRS, self_calibrate, stereo_features
+    from stereocalib.refine.selfcal import stereo_features
 
-    if len(pairs) < MIN_PAIRS + 1:
-        warning = f"self-calibration needs {MIN_PAIRS + 1}+ frames, got {len(pairs)}: intrinsics from the network"
-        return estimate.replace(warnings=estimate.warnings + (warning,))
     bar = tqdm(_images(pairs), total=len(pairs), disable=not progress, file=sys.stderr, unit="frame", desc="features")
-    features = [stereo_features(a, b) for a, b in bar]
+    return [stereo_features(a, b) for a, b in bar]
+
+
+def self_calibrated(
+    estimate: Calibration, features: Sequence, known: Mapping[str, float], square_pixels: bool
+) -> Calibration:
+    """A sequence's fused estimate with the intrinsics its motion constrains replaced by the self-calibration's
+    (:func:`stereocalib.refine.selfcal.self_calibrate` on the frames' ``features``, the estimate as prior); its
+    report in ``diagnostics["self_calibration"]``, its warnings joined."""
+    from stereocalib.refine.selfcal import self_calibrate
+
     names = ("fx", "fy", "u0", "v0")
     result = self_calibrate(
         features,
@@ -545,25 +548,41 @@ class Calibrator:
         known = check_known(known or {})
         fused = with_known(self.fuse(good), known)
         usable = [item[-2:] for item, f in zip(items, frames) if f.calibration is not None]
-        if self_calibrate:
-            fused = self_calibrated(fused, usable, known, constraints.get("square_pixels", False), progress)
+        features = None
+        if self_calibrate and len(usable) < self.MIN_SELF_CALIBRATION_FRAMES:
+            warning = (
+                f"self-calibration needs {self.MIN_SELF_CALIBRATION_FRAMES}+ frames, got {len(usable)}: the "
+                "intrinsics come from the network"
+            )
+            fused = fused.replace(warnings=fused.warnings + (warning,))
+        elif self_calibrate:
+            features = sequence_features(usable, progress)
+            fused = self_calibrated(fused, features, known, constraints.get("square_pixels", False))
         if refine:
             fused = sequence_refined(fused, usable)
-        return self._with_rectification_health(fused, items, frames), frames
+        return self._with_rectification_health(fused, usable, features), frames
+
+    #: Frames a sequence needs before its motion is used for the intrinsics.
+    MIN_SELF_CALIBRATION_FRAMES = 4
 
     #: Frames (evenly spaced) whose matches measure a sequence's rectification health.
     HEALTH_FRAMES = 50
 
-    def _with_rectification_health(self, fused: Calibration, items: list, frames: list) -> Calibration:
+    def _with_rectification_health(self, fused: Calibration, pairs: list, features: list | None) -> Calibration:
         """The fused result with ``diagnostics["rectification"]`` (the residual rotation between the cameras over
-        the usable frames, :func:`stereocalib.inference.checks.rectification_health`) and its warning."""
-        from stereocalib.inference.checks import rectification_health
+        the usable (left, right) ``pairs``) and its warning: from the self-calibration's SIFT ``features`` when
+        there are some (:func:`stereocalib.inference.checks.rectification_from_offsets`), else from ORB matches
+        of up to ``HEALTH_FRAMES`` evenly spaced frames (:func:`stereocalib.inference.checks.rectification_health`)."""
+        from stereocalib.inference.checks import rectification_from_offsets, rectification_health
 
-        usable = [item for item, f in zip(items, frames) if f.calibration is not None]
-        step = max(1, len(usable) // self.HEALTH_FRAMES)
-        pairs = ((as_rgb(i[-2], "left image"), as_rgb(i[-1], "right image")) for i in usable[::step])
         rig = fused.rig
-        report, found = rectification_health(pairs, rig.fx, rig.u0, rig.v0)
+        if features is not None:
+            w, h = fused.image_size
+            report, found = rectification_from_offsets([(f.offsets, w, h) for f in features], rig.fx, rig.u0, rig.v0)
+        else:
+            step = max(1, len(pairs) // self.HEALTH_FRAMES)
+            report, found = rectification_health(_images(pairs, step), rig.fx, rig.u0, rig.v0)
+        report["matcher"] = "sift" if features is not None else "orb"
         return fused.replace(warnings=fused.warnings + tuple(found)).with_diagnostics(rectification=report)
 
     # --- validation statistics -----------------------------------------------------------------------------

@@ -160,20 +160,28 @@ def vertical_offset_rotation(points: np.ndarray, offsets: np.ndarray, fx: float,
 
 
 def rectification_health(pairs, fx: float, u0: float, v0: float) -> tuple[dict, list[str]]:
-    """The residual rotation between the cameras over a sequence's (left, right) uint8 pairs, and its warning.
+    """The residual rotation between the cameras over a sequence's (left, right) uint8 pairs, and its warning:
+    ORB matches (cross-checked) of every frame, pooled by :func:`rectification_from_offsets`."""
+    matches = []
+    for left, right in pairs:
+        points, offsets = match_offsets(left, right, return_points=True)
+        matches.append((np.hstack([points, offsets]).reshape(-1, 4), left.shape[1], left.shape[0]))
+    return rectification_from_offsets(matches, fx, u0, v0)
 
-    Matches of every frame are pooled (ORB, cross-checked, plausibly stereo). Returns ({tilt_deg, roll_deg,
-    rotation_deg, residual_px, matches, frames}, warnings): a warning when the rotation exceeds
+
+def rectification_from_offsets(matches, fx: float, u0: float, v0: float) -> tuple[dict, list[str]]:
+    """The residual rotation between the cameras from the feature matches of a sequence's frames, and its warning.
+
+    ``matches``: per frame, ((N, 4) [u_left, v_left, dx, dy] with dx, dy = left - right, image width, height).
+    Plausible stereo matches (|dy| < H / 4, |dx| < W / 3) are pooled. Returns ({tilt_deg, roll_deg, rotation_deg,
+    residual_px, matches, frames}, warnings): a warning when the rotation exceeds
     :data:`MAX_RESIDUAL_ROTATION_DEG` (the rig's rectification no longer holds: recalibrate or re-rectify).
     """
     points, offsets, frames = [], [], 0
-    for left, right in pairs:
-        H, W = left.shape[:2]
-        found = match_offsets(left, right, return_points=True)
-        keep = (np.abs(found[1][:, 1]) < H / 4) & (np.abs(found[1][:, 0]) < W / 3) if len(found[1]) else []
-        if len(found[1]):
-            points.append(found[0][keep])
-            offsets.append(found[1][keep])
+    for found, width, height in matches:
+        keep = (np.abs(found[:, 3]) < height / 4) & (np.abs(found[:, 2]) < width / 3)
+        points.append(found[keep, :2])
+        offsets.append(found[keep, 2:])
         frames += 1
     matches = int(sum(len(o) for o in offsets))
     if matches < MIN_MATCHES:

@@ -91,11 +91,14 @@ KEY_STRIDE = 1 << 32
 
 @dataclass
 class StereoFeatures:
-    """Stereo-matched keypoints of one frame: left (u, v), right (u, v) [px], SIFT descriptors of the left ones."""
+    """Stereo-matched keypoints of one frame: left (u, v), right (u, v) [px], SIFT descriptors of the left ones;
+    and ``offsets``: (N, 4) [u_left, v_left, u_left - u_right, v_left - v_right] of the mutual ratio matches found
+    without the row gate, for the rectification health (empty when not computed)."""
 
     left: np.ndarray
     right: np.ndarray
     descriptors: np.ndarray
+    offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
     def disparity(self) -> np.ndarray:
@@ -148,13 +151,19 @@ def _sift(image: np.ndarray, features: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
 
 
-def _ratio_matches(a: np.ndarray, b: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) squared L2 distances between descriptor sets, from one matrix product."""
+    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2 * a @ b.T, 0)
+
+
+def _ratio_matches(a: np.ndarray, b: np.ndarray, allowed: np.ndarray | None = None, d2=None) -> np.ndarray:
     """(M, 2) index pairs of mutual nearest neighbours between descriptor sets (L2) that pass the ratio test, among
-    the candidate pairs ``allowed`` (an (len(a), len(b)) mask; default all); distances from one matrix product."""
+    the candidate pairs ``allowed`` (an (len(a), len(b)) mask; default all). ``d2``: the squared distances if
+    already known."""
     if len(a) < 2 or len(b) < 2:
         return np.zeros((0, 2), int)
-    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
-    d2 = np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2 * a @ b.T, 0)
+    d2 = _squared_distances(a, b) if d2 is None else d2
     if allowed is not None:
         d2 = np.where(allowed, d2, np.inf)
     nearest = np.argpartition(d2, 1, axis=1)[:, :2]
@@ -169,14 +178,20 @@ def _ratio_matches(a: np.ndarray, b: np.ndarray, allowed: np.ndarray | None = No
 def stereo_features(left: np.ndarray, right: np.ndarray, features: int = FEATURES) -> StereoFeatures:
     """SIFT keypoints of a rectified pair matched left to right among the right keypoints on the same row
     (|dv| <= MAX_ROW_DIFFERENCE_PX) with disparity >= MIN_DISPARITY_PX: the ratio test runs over those candidates
-    only, so a facade's repeated windows elsewhere in the image do not veto a match."""
+    only, so a facade's repeated windows elsewhere in the image do not veto a match. The same descriptors matched
+    without the gate give ``offsets`` (what a drifted rectification shows)."""
     pl, dl = _sift(left, features)
     pr, dr = _sift(right, features)
+    if len(pl) < 2 or len(pr) < 2:
+        return StereoFeatures(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 128), np.float32))
+    d2 = _squared_distances(dl, dr)
     allowed = (np.abs(pl[:, None, 1] - pr[None, :, 1]) <= MAX_ROW_DIFFERENCE_PX) & (
         pl[:, None, 0] - pr[None, :, 0] >= MIN_DISPARITY_PX
     )
-    m = _ratio_matches(dl, dr, allowed)
-    return StereoFeatures(pl[m[:, 0]], pr[m[:, 1]], dl[m[:, 0]])
+    m = _ratio_matches(dl, dr, allowed, d2)
+    loose = _ratio_matches(dl, dr, None, d2)
+    offsets = np.hstack([pl[loose[:, 0]], pl[loose[:, 0]] - pr[loose[:, 1]]])
+    return StereoFeatures(pl[m[:, 0]], pr[m[:, 1]], dl[m[:, 0]], offsets)
 
 
 def match_frames(a: StereoFeatures, b: StereoFeatures, i: int = 0, j: int = 1) -> FramePair | None:
