@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 #: SIFT keypoints per image.
-FEATURES = 3000
+FEATURES = 2000
 #: SIFT contrast threshold (OpenCV default 0.04): lower, to find keypoints on weakly textured walls and roads.
 SIFT_CONTRAST = 0.02
 #: Lowe's ratio for descriptor matches.
@@ -515,7 +515,7 @@ def _profiled_focal(pairs: Sequence[FramePair], intrinsics, fixed: dict[str, flo
             held = _problem(subset, [], values, {})
             if x is None:
                 x = _initial_vector(held, subset, tuple(values[k] for k in INTRINSICS))
-            x, cost, _ = _adjust(held, x, 1.0, iterations=20, loss="cauchy")
+            x, cost, _ = _adjust(held, x, 1.0, iterations=10, loss="cauchy")
             profile[f] = cost
     return min(profile, key=profile.get)
 
