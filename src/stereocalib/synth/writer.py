@@ -344,6 +344,14 @@ def _check_folder(root: Path, meta: dict[str, Any]) -> None:
         )
 
 
+def _open_folder(root: Path, meta: dict[str, Any]) -> None:
+    """Make a checked dataset folder ready to write: its subfolders, no stale temporaries, meta.json (unfinished)."""
+    for kind in KINDS:
+        (root / kind).mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(root)
+    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+
+
 def _remove_stale_temporaries(root: Path) -> None:
     """Delete temporary files (``.NAME.*.tmp``, see stereocalib.atomic) left by a killed run."""
     for folder in (root, *(root / k for k in KINDS)):
@@ -460,10 +468,7 @@ def write_dataset(
     if shard is not None:
         meta["shard"] = {"index": int(shard[0]), "count": int(shard[1]), "range": [lo, hi]}
     _check_folder(root, meta)
-    for kind in KINDS:
-        (root / kind).mkdir(parents=True, exist_ok=True)
-    _remove_stale_temporaries(root)
-    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    _open_folder(root, meta)
 
     done = [i for i in range(lo, hi) if _finished(root, i)]
     rows = {i: _row_from_camera(pair_paths(root, pair_id(i))["camera"]) for i in done}
@@ -546,10 +551,7 @@ def merge_shards(parts: list[str | os.PathLike], root: str | os.PathLike, progre
     _check_folder(root, meta)
     if any(root.resolve() == p.resolve() for p in parts):
         raise StereocalibError(f"{root}: is one of the shards; choose another --out folder")
-    for kind in KINDS:
-        (root / kind).mkdir(parents=True, exist_ok=True)
-    _remove_stale_temporaries(root)
-    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    _open_folder(root, meta)
     start = time.perf_counter()
     owner = {}
     for part, m in zip(parts, metas):
@@ -618,10 +620,7 @@ def resplit_dataset(
     _check_folder(root, meta)
     if root.resolve() == source.resolve():
         raise StereocalibError(f"{root}: is the source dataset itself; choose another --out folder")
-    for kind in KINDS:
-        (root / kind).mkdir(parents=True, exist_ok=True)
-    _remove_stale_temporaries(root)
-    atomic_write_text(root / "meta.json", json.dumps(meta, indent=2) + "\n")
+    _open_folder(root, meta)
     start = time.perf_counter()
     config_of = get_preset(old["preset"]).config_of
     splits = assign_splits(split, int(old["seed"]), indices, [config_of(int(e)) for e in labels["episode"]])
