@@ -162,12 +162,20 @@ def sequence_features(pairs: Sequence, progress: bool = False) -> list:
 
 
 def self_calibrated(
-    estimate: Calibration, features: Sequence, known: Mapping[str, float], square_pixels: bool
+    estimate: Calibration, features: Sequence, known: Mapping[str, float], square_pixels: bool, progress: bool = False
 ) -> Calibration:
     """A sequence's fused estimate with the intrinsics its motion constrains replaced by the self-calibration's
     (:func:`stereocalib.refine.selfcal.self_calibrate` on the frames' ``features``, the estimate as prior); its
-    report in ``diagnostics["self_calibration"]``, its warnings joined."""
+    report in ``diagnostics["self_calibration"]``, its warnings joined. ``progress``: a bar of its steps."""
+    from tqdm import tqdm
+
     from stereocalib.refine.selfcal import self_calibrate
+
+    bar = tqdm(total=4, disable=not progress, file=sys.stderr, desc="self-calibration", unit="step")
+
+    def stage(name: str) -> None:
+        bar.set_postfix_str(name)
+        bar.update(1)
 
     names = ("fx", "fy", "u0", "v0")
     result = self_calibrate(
@@ -177,7 +185,9 @@ def self_calibrated(
         estimate.image_size[0],
         known={n: v for n, v in known.items() if n in names},
         square_pixels=square_pixels,
+        stage=stage,
     )
+    bar.close()
     used = [n for n in names if result.constrained[n]]
     source = {**estimate.diagnostics.get("source", {}), **dict.fromkeys(used, "drive (self-calibration)")}
     report = {
@@ -557,7 +567,7 @@ class Calibrator:
             fused = fused.replace(warnings=fused.warnings + (warning,))
         elif self_calibrate:
             features = sequence_features(usable, progress)
-            fused = self_calibrated(fused, features, known, constraints.get("square_pixels", False))
+            fused = self_calibrated(fused, features, known, constraints.get("square_pixels", False), progress)
         if refine:
             fused = sequence_refined(fused, usable)
         return self._with_rectification_health(fused, usable, features), frames

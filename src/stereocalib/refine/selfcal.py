@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -614,12 +614,16 @@ def self_calibrate(
     width: int,
     known: Mapping[str, float] | None = None,
     square_pixels: bool = False,
+    stage: Callable[[str], None] | None = None,
 ) -> SelfCalibration:
     """Intrinsics (fx, fy, u0, v0 at the images' resolution) from the stereo features of a drive's frames, in
     order. prior / prior_sigma: the network's values and 1-sigmas (section-1 units); width: the images' [px];
-    known: values held fixed;
-    square_pixels: fy = fx exactly. Unconstrained parameters come back at the prior with the prior's sigma."""
+    known: values held fixed; square_pixels: fy = fx exactly; stage: called with the name of each step as it
+    starts (for progress display: matching, profile, adjustment, jackknife). Unconstrained parameters come back at
+    the prior with the prior's sigma."""
     t0 = time.perf_counter()
+    stage = stage or (lambda name: None)
+    stage("matching")
     known = dict(known or {})
     names = ("fx", "fy", "u0", "v0")
     start = {n: float(known.get(n, prior[n])) for n in names}
@@ -688,8 +692,10 @@ def self_calibrate(
     # profile's minimum (or from the prior when fx is not free).
     problem = _problem(pairs, free, fixed, prior_terms)
     initial = intrinsics
+    stage("profile")
     if "fx" in free:
         initial = (_profiled_focal(pairs, intrinsics, fixed), *intrinsics[1:])
+    stage("adjustment")
     held = _problem(pairs, [], {**dict(zip(INTRINSICS, initial)), **fixed}, {})
     x, _, _ = _adjust(held, _initial_vector(held, pairs, initial), 1.0, loss="cauchy")
     x = np.concatenate([[dict(zip(INTRINSICS, initial))[n] for n in free], x])
@@ -723,6 +729,7 @@ def self_calibrate(
     # The formal covariance knows only the noise; wrong matches that survive, moving objects and a pair's own
     # quirks make the estimate scatter more. A delete-a-group jackknife over the pairs measures that scatter; the
     # larger of the two is reported.
+    stage("jackknife")
     spread = _jackknife_variance(problem, x, noise)
     for c in range(k):
         posterior[c, c] = max(posterior[c, c], spread[c])
