@@ -17,13 +17,15 @@ and three parameters per point. Prior values (the network's, with its sigmas) en
 (value - prior) / sigma; known values are held fixed; the aspect a has a prior of 1 +- ``ASPECT_SIGMA`` (square
 pixels) unless fy is known or pixels are declared square (a = 1 exactly).
 
-Solver: Levenberg-Marquardt on the Huber cost with central-difference Jacobians (one pair of residual
-evaluations per column kind, whatever the number of points), points and then motions eliminated by their Schur
-complements, so each step solves a system over the intrinsics alone. scipy's ``least_squares`` (trf, sparse
-Jacobian, lsmr) was tried first and stopped 1.6 % off in fx on an exact drive: its inexact inner solve copes
-badly with the dense intrinsics block (docs/design.md section 6). The information of the intrinsics is that
-Schur complement at the solution (noise estimated from the residuals); how much of it the motion supplies, the
-observability, is ``data_sigma``: each intrinsic's sigma with its own prior taken out.
+Solver: Levenberg-Marquardt with central-difference Jacobians (one pair of residual evaluations per column kind,
+whatever the number of points), points and then motions eliminated by their Schur complements, so each step
+solves a system over the intrinsics alone. It starts from an fx profile of held adjustments, solves jointly under
+a Cauchy loss, drops badly fitting pairs and outlying points, and ends under a Huber loss. scipy's
+``least_squares`` (trf, sparse Jacobian, lsmr) was tried first and stopped 1.6 % off in fx on an exact drive: its
+inexact inner solve copes badly with the dense intrinsics block (docs/design.md section 6). The information of the
+intrinsics is that Schur complement at the solution (noise estimated from the residuals), checked by a jackknife
+over groups of pairs; how much of it the motion supplies, the observability, is ``data_sigma``: each intrinsic's
+sigma with its own prior taken out.
 """
 
 from __future__ import annotations
