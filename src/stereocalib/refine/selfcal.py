@@ -102,10 +102,6 @@ class StereoFeatures:
     descriptors: np.ndarray
     offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
-    @property
-    def disparity(self) -> np.ndarray:
-        return self.left[:, 0] - self.right[:, 0]
-
 
 @dataclass
 class FramePair:
@@ -137,7 +133,7 @@ class SelfCalibration:
     diagnostics: dict = field(default_factory=dict)
 
 
-def grey(image: np.ndarray) -> np.ndarray:
+def _grey(image: np.ndarray) -> np.ndarray:
     """uint8 grey image of an HxW or HxWx3 uint8 array."""
     image = np.asarray(image)
     if image.ndim == 3:
@@ -147,7 +143,7 @@ def grey(image: np.ndarray) -> np.ndarray:
 
 def _sift(image: np.ndarray, features: int) -> tuple[np.ndarray, np.ndarray]:
     sift = cv2.SIFT_create(nfeatures=features, contrastThreshold=SIFT_CONTRAST, enable_precise_upscale=True)
-    keypoints, descriptors = sift.detectAndCompute(grey(image), None)
+    keypoints, descriptors = sift.detectAndCompute(_grey(image), None)
     if descriptors is None or len(keypoints) < 2:
         return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
     return np.array([k.pt for k in keypoints], dtype=np.float64), descriptors
