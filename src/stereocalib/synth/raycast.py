@@ -25,11 +25,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from stereocalib.synth import kernels
 from stereocalib.synth.world import SIDEWALK, Prims
 
 TILE = 4
 NEAR = 1e-3
-_ID_BITS = 21
+_NEAR32 = np.float32(NEAR)
+_ID_BITS = kernels.ID_BITS
 _EDGES = np.array([(i, i | bit) for bit in (1, 2, 4) for i in range(8) if not i & bit])
 
 
@@ -94,46 +96,12 @@ def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.where(sel[None], hi[:, None, :], lo[:, None, :])
 
 
-def _tile_pairs(tile_rect: np.ndarray, ids: np.ndarray, ntx: int) -> tuple[np.ndarray, np.ndarray]:
-    """(primitive id, tile) pairs: ``ids[k]`` with each tile of its inclusive rectangle ``tile_rect[k]`` =
-    (tx0, tx1, ty0, ty1) in a grid ``ntx`` tiles wide."""
-    w, h = tile_rect[:, 1] - tile_rect[:, 0] + 1, tile_rect[:, 3] - tile_rect[:, 2] + 1
-    n = np.maximum(w, 0) * np.maximum(h, 0)
-    owner = np.repeat(np.arange(len(tile_rect)), n)
-    local = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-    tiles = (tile_rect[owner, 2] + local // w[owner]) * ntx + tile_rect[owner, 0] + local % w[owner]
-    return ids[owner], tiles
-
-
-class _Bins:
-    """Rays sorted by tile, so that the rays of any tile are one slice of ``order``."""
-
-    def __init__(self, tile: Tensor, n_tiles: int) -> None:
-        self.tile = tile
-        self.order = torch.argsort(tile, stable=True)
-        self.counts = torch.bincount(tile, minlength=n_tiles)
-        self.starts = torch.cumsum(self.counts, 0) - self.counts
-
-    def expand(self, prim: np.ndarray, tiles: np.ndarray) -> tuple[Tensor, Tensor]:
-        """(primitive id, ray index) pairs: each (primitive, tile) pair with every ray of that tile."""
-        tiles_t = torch.from_numpy(tiles)
-        c = take(self.counts, tiles_t)
-        prim_r = torch.from_numpy(prim).repeat_interleave(c)
-        first = (take(self.starts, tiles_t) - (torch.cumsum(c, 0) - c)).repeat_interleave(c)
-        return prim_r, take(self.order, first + torch.arange(len(prim_r)))
-
-
-_BIG = torch.iinfo(torch.int64).max
-
-
-def take(x: Tensor, index: Tensor) -> Tensor:
-    """x[index] along dim 0 (``index_select``: much faster than advanced indexing on the CPU)."""
-    return torch.index_select(x, 0, index)
+_BIG = kernels.BIG
 
 
 #: Depth tiers [m] of the base pass: nearer solids are cast first, then a farther solid is tested in a tile
 #: only if some ray of that tile has nothing nearer than the solid's nearest depth.
-TIERS = (0.0, 10.0, 25.0, 60.0, 150.0, math.inf)
+TIERS = np.array([0.0, 10.0, 25.0, 60.0, 150.0, math.inf])
 
 
 class View:
@@ -173,9 +141,8 @@ class View:
         px = np.clip(px[self.ids], 0, W - 1).astype(np.int64) // TILE
         py = np.clip(py[self.ids], 0, H - 1).astype(np.int64) // TILE
         self.tile_rect = np.concatenate([px, py], 1)  # (K, 4) tx0, tx1, ty0, ty1 inclusive
-        f32 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
-        self.lo, self.hi = f32(lo), f32(hi)
-        self.centre, self.radius = f32(centre), f32(radius[:, 0])
+        f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+        self._arrays = (f32(lo), f32(hi), f32(centre), f32(radius[:, 0]))  # the solids, as the kernels take them
         self.ground_z = float(-cam.C[2])
 
     def _ground_keys(self, d: Tensor) -> Tensor:
@@ -187,35 +154,25 @@ class View:
             torch.full((len(d),), _BIG, dtype=torch.int64),
         )
 
-    def _nearest(self, key: Tensor, d: Tensor, prim: Tensor, ray: Tensor) -> None:
-        """Lower ``key`` (per ray) with the hits of the (primitive id, ray) pairs, sorted boxes first."""
-        n_box = int((prim < self.n_boxes).sum())
-        for sl, fn in ((slice(0, n_box), self._hit_boxes), (slice(n_box, None), self._hit_spheres)):
-            p, r = prim[sl], ray[sl]
-            if len(p):
-                t, ok = fn(p, take(d, r))
-                k = (t.view(torch.int32).to(torch.int64) << _ID_BITS) | (p + 2)
-                key.scatter_reduce_(0, r, torch.where(ok, k, _BIG), reduce="amin")
-
     def cast(self, u: Tensor, v: Tensor) -> Hits:
         """Cast the rays through the pixel centres (u, v) (integer-valued float32, N)."""
         d = self.cam.directions(u, v)
         key = self._ground_keys(d)
         tile = (v.to(torch.int64) // TILE) * self.ntx + u.to(torch.int64) // TILE
-        n_tiles = self.ntx * self.nty
-        bins = _Bins(tile, n_tiles)
-        zmin = self.zmin[self.ids]
-        for lo_z, hi_z in zip(TIERS[:-1], TIERS[1:]):
-            sel = (zmin >= lo_z) & (zmin < hi_z)
-            if not sel.any():
-                continue
-            prim, tiles = _tile_pairs(self.tile_rect[sel], self.ids[sel], self.ntx)
-            if lo_z > 0:
-                depth = torch.where(key == _BIG, torch.inf, (key >> _ID_BITS).to(torch.int32).view(torch.float32))
-                tile_far = torch.full((n_tiles,), -1.0).scatter_reduce_(0, tile, depth, reduce="amax").numpy()
-                keep = self.zmin[prim] < tile_far[tiles]
-                prim, tiles = prim[keep], tiles[keep]
-            self._nearest(key, d, *bins.expand(prim, tiles))
+        kernels.nearest_tiled(
+            key.numpy(),
+            d.numpy(),
+            tile.numpy(),
+            self.ntx * self.nty,
+            self.ntx,
+            self.ids,
+            self.tile_rect,
+            self.zmin,
+            TIERS,
+            *self._arrays,
+            self.n_boxes,
+            _NEAR32,
+        )
         return self._hits(key, d)
 
     def cast_candidates(self, u: Tensor, v: Tensor, cand: Tensor) -> Hits:
@@ -223,73 +180,18 @@ class View:
         (ids < 2, i.e. sky and ground, are ignored): anti-aliasing rays near pixels already resolved."""
         d = self.cam.directions(u, v)
         key = self._ground_keys(d)
-        flat = cand.reshape(-1)
-        sel = torch.cat(
-            [
-                torch.nonzero((flat >= 2) & (flat < 2 + self.n_boxes))[:, 0],
-                torch.nonzero(flat >= 2 + self.n_boxes)[:, 0],
-            ]
-        )  # boxes first, as _nearest wants
-        self._nearest(key, d, take(flat, sel) - 2, torch.div(sel, cand.shape[1], rounding_mode="floor"))
+        kernels.nearest_candidates(
+            key.numpy(), d.numpy(), cand.contiguous().numpy(), *self._arrays, self.n_boxes, _NEAR32
+        )
         return self._hits(key, d)
 
     def _hits(self, key: Tensor, d: Tensor) -> Hits:
-        hit = key != _BIG
-        t = torch.where(hit, (key >> _ID_BITS).to(torch.int32).view(torch.float32), torch.inf)
-        pid = torch.where(hit, key & ((1 << _ID_BITS) - 1), 0)
-        length = t * d.norm(dim=1)
-        sky = ~hit | (length > self.far)
-        t = torch.where(sky, torch.inf, t)
-        pid = torch.where(sky, 0, pid)
-        point_rel = torch.where(sky[:, None], 0.0, t[:, None] * d)
-        normal = self._normals(pid, point_rel, d)
-        point = point_rel + torch.as_tensor(self.cam.C, dtype=torch.float32)
-        return Hits(t=t, prim=pid, normal=normal, point=point, dirs=d, rel=point_rel)
-
-    def _hit_boxes(self, p: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
-        inv = 1.0 / torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
-        return self._slabs(p, d, inv, 0.0)
-
-    def _slabs(self, p: Tensor, d: Tensor, inv: Tensor, origin) -> tuple[Tensor, Tensor]:
-        t1, t2 = (take(self.lo, p) - origin) * inv, (take(self.hi, p) - origin) * inv
-        tnear = torch.minimum(t1, t2).amax(1)
-        tfar = torch.maximum(t1, t2).amin(1)
-        return tnear, (tnear <= tfar) & (tnear > NEAR)
-
-    def _hit_spheres(self, p: Tensor, d: Tensor, origin=0.0) -> tuple[Tensor, Tensor]:
-        q = p - self.n_boxes
-        c, r = take(self.centre, q) - origin, take(self.radius, q)
-        dd = (d * d).sum(1)
-        b = (d * c).sum(1)
-        disc = b * b - dd * ((c * c).sum(1) - r * r)
-        t = (b - disc.clamp(min=0).sqrt()) / dd
-        return t, (disc >= 0) & (t > NEAR)
-
-    def _normals(self, pid: Tensor, point: Tensor, d: Tensor) -> Tensor:
-        normal = torch.zeros_like(point)
-        normal[:, 2] = 1.0
-        box = (pid >= 2) & (pid < 2 + self.n_boxes)
-        i = torch.nonzero(box)[:, 0]
-        if len(i):
-            b = pid[i] - 2
-            lo, hi, pt = take(self.lo, b), take(self.hi, b), take(point, i)
-            # The face hit is the one the point lies on: smallest distance to a slab plane, relative to size.
-            dist = torch.minimum((pt - lo).abs(), (hi - pt).abs()) / (hi - lo).clamp(min=1e-3)
-            axis = dist.argmin(1)
-            sign = torch.where(
-                (pt - lo).abs().gather(1, axis[:, None])[:, 0] < (hi - pt).abs().gather(1, axis[:, None])[:, 0],
-                -1.0,
-                1.0,
-            )
-            nb = torch.zeros_like(pt)
-            nb.scatter_(1, axis[:, None], sign[:, None])
-            normal[i] = nb
-        sph = pid >= 2 + self.n_boxes
-        j = torch.nonzero(sph)[:, 0]
-        if len(j):
-            q = pid[j] - 2 - self.n_boxes
-            normal[j] = (take(point, j) - take(self.centre, q)) / take(self.radius, q)[:, None]
-        return normal
+        t, pid, normal, rel = (
+            torch.from_numpy(a)
+            for a in kernels.resolve(key.numpy(), d.numpy(), np.float32(self.far), *self._arrays, self.n_boxes)
+        )
+        point = rel + torch.as_tensor(self.cam.C, dtype=torch.float32)
+        return Hits(t=t, prim=pid, normal=normal, point=point, dirs=d, rel=rel)
 
     def sunlit(
         self,
@@ -346,17 +248,18 @@ class View:
         keep &= (self._solids[1][:, 2] > float(origin[:, 2].min())) & self._casts_shadow
         ids = np.flatnonzero(keep)
         tile_rect = np.clip(np.concatenate([ca[ids], cb[ids]], 1), 0, cells - 1)
-        prim, ray = _Bins(tile, cells * cells).expand(*_tile_pairs(tile_rect, ids, cells))
-        d = torch.as_tensor(L, dtype=torch.float32).expand(len(prim), 3)
-        o = take(origin, ray)
-        blocked = torch.zeros(len(i), dtype=torch.bool)
-        nb = int((prim < self.n_boxes).sum())
-        if nb:
-            inv = 1.0 / torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
-            _, ok = self._slabs(prim[:nb], d[:nb], inv[:nb], o[:nb])
-            blocked[ray[:nb][ok]] = True
-        if nb < len(prim):
-            _, ok = self._hit_spheres(prim[nb:], d[nb:], o[nb:])
-            blocked[ray[nb:][ok]] = True
+        blocked = kernels.blocked_tiled(
+            origin.contiguous().numpy(),
+            L.astype(np.float32),
+            tile.numpy(),
+            cells * cells,
+            cells,
+            ids,
+            tile_rect,
+            *self._arrays,
+            self.n_boxes,
+            _NEAR32,
+        )
+        blocked = torch.from_numpy(blocked)
         lit[i] = (~blocked).to(torch.float32)
         return lit

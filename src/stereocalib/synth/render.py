@@ -35,11 +35,11 @@ from torch import Tensor
 from stereocalib.core.camera import StereoRig
 from stereocalib.synth import textures
 from stereocalib.synth.presets import STREAM_FRAME, STREAM_SENSOR, get_preset, rng, sample_rig
-from stereocalib.synth.raycast import Camera, Hits, View, take
+from stereocalib.synth.raycast import Camera, Hits, View
 from stereocalib.synth.world import (
     FOLIAGE,
     GROUND,
-    LAMP,
+    N_PARAM,
     SKY,
     TOWNS,
     Episode,
@@ -88,69 +88,26 @@ def _unique_rows(ids: Tensor) -> Tensor:
 
 
 class _Shader:
-    """Shading of one frame: materials, sun and sky light, shadows, haze."""
+    """Shading of one frame: per-primitive material tables, the street layout and the light (see
+    :func:`stereocalib.synth.textures.shade`)."""
 
     def __init__(self, ep: Episode, prims: Prims) -> None:
-        self.ep = ep
-        self.style = TOWNS[ep.town]
-        nb, ns = len(prims.boxes), len(prims.spheres)
-        f32 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
-        self.mat = torch.cat([torch.tensor([SKY, GROUND]), torch.as_tensor(prims.box_mat), torch.full((ns,), FOLIAGE)])
-        self.color = f32(np.concatenate([np.zeros((2, 3)), prims.box_color, prims.sphere_color]))
-        self.param = f32(
-            np.concatenate(
-                [np.zeros((2, prims.box_param.shape[1])), prims.box_param, np.zeros((ns, prims.box_param.shape[1]))]
-            )
+        ns = len(prims.spheres)
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        self.tables = (
+            np.concatenate([[SKY, GROUND], prims.box_mat, np.full(ns, FOLIAGE)]).astype(np.int64),
+            f64(np.concatenate([np.zeros((2, 3)), prims.box_color, prims.sphere_color])),
+            f64(np.concatenate([np.zeros((2, N_PARAM)), prims.box_param, np.zeros((ns, N_PARAM))])),
+            f64(np.concatenate([np.zeros(2), prims.boxes[:, 5], prims.spheres[:, 2] + prims.spheres[:, 3]])),
+            *textures.street_arrays(ep.layout, TOWNS[ep.town]),
+            textures.light_array(ep.env),
         )
-        self.top = f32(np.concatenate([np.zeros(2), prims.boxes[:, 5], prims.spheres[:, 2] + prims.spheres[:, 3]]))
-        assert len(self.mat) == 2 + nb + ns
-        env = ep.env
-        self.sun_dir = f32(env.sun_dir)
-        self.sun = f32(env.sun_rgb)
-        self.ambient = f32(env.ambient_rgb)
-        self.zenith, self.horizon = f32(env.zenith_rgb), f32(env.horizon_rgb)
-
-    def sky(self, d: Tensor) -> Tensor:
-        dn = d / d.norm(dim=1, keepdim=True)
-        e = dn[:, 2].clamp(min=0.0)
-        col = torch.lerp(self.horizon, self.zenith, e.sqrt()[:, None])
-        cos_sun = (dn @ self.sun_dir).clamp(min=0.0)
-        col = col + self.sun * (0.25 * cos_sun**16 + 0.4 * cos_sun**256)[:, None]
-        col = col + self.sun * 3.0 * (cos_sun > 0.9996)[:, None]
-        q = dn[:, :2] / (e[:, None] + 0.08)
-        cloud = textures.fbm(q[:, 0] * 0.9 + 3.0, q[:, 1] * 0.9, 21, octaves=4)
-        cover = ((cloud - 1.0 + self.ep.env.clouds) / 0.25).clamp(0.0, 1.0) * (e > 0).to(torch.float32)
-        white = (self.ambient * 1.4 + 0.25 * self.sun) * (0.75 + 0.25 * cloud)[:, None]
-        return torch.lerp(col, white, (cover * 0.85)[:, None])
 
     def shade(self, hits: Hits, shadow: Tensor | None) -> Tensor:
         """Linear RGB (N, 3) of hits; ``shadow`` (N,) in [0, 1] multiplies the sun (None: no shadows)."""
-        pid = hits.prim
-        mat = take(self.mat, pid)
-        alb = textures.albedo(
-            mat,
-            hits.point,
-            hits.normal,
-            take(self.color, pid),
-            take(self.param, pid),
-            take(self.top, pid),
-            pid,
-            self.ep.layout,
-            self.style,
-        )
-        n = hits.normal
-        ndl = (n @ self.sun_dir).clamp(min=0.0)
-        if shadow is not None:
-            ndl = ndl * shadow
-        light = self.ambient * (0.55 + 0.45 * n[:, 2:3]) + self.sun * ndl[:, None]
-        col = alb * light + (mat == LAMP).to(torch.float32)[:, None] * 0.6
-        length = hits.t * hits.dirs.norm(dim=1)
-        fog = torch.exp(-length / self.ep.env.haze_m)[:, None]
-        col = col * fog + self.horizon * (1 - fog)
-        sky = pid == 0
-        if bool(sky.any()):
-            col[sky] = self.sky(hits.dirs[sky])
-        return col
+        sun = np.ones(len(hits.t), np.float32) if shadow is None else shadow.contiguous().numpy()
+        arrays = (hits.prim, hits.point, hits.normal, hits.t, hits.dirs)
+        return torch.from_numpy(textures.shade(*(a.contiguous().numpy() for a in arrays), sun, *self.tables))
 
 
 def _cat(hits: Sequence[Hits]) -> Hits:

@@ -154,8 +154,14 @@ class WriteSummary:
 
 
 def _default_render() -> RenderFn:
-    from stereocalib.synth.render import render_samples
-
+    try:
+        from stereocalib.synth.render import render_samples
+    except ModuleNotFoundError as e:
+        if e.name not in ("numba", "llvmlite"):
+            raise
+        raise StereocalibError(
+            "rendering needs numba: pip install 'stereocalib[synth]' (or pip install numba)"
+        ) from None
     return render_samples
 
 
