@@ -24,13 +24,13 @@ _INF = _F(np.inf)
 _NEG_INF = _F(-np.inf)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _inverse(x: np.float32) -> np.float32:
     """1 / x (float32), with |x| < 1e-12 taken as 1e-12 (no division by zero)."""
     return _ONE / (_TINY if abs(x) < _TINY else x)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _slab(lo, hi, p, o0, o1, o2, i0, i1, i2):
     """(entry, exit) ray parameters of the ray o + t d through box p of [lo, hi] (i = 1 / d per axis)."""
     t1, t2 = (lo[p, 0] - o0) * i0, (hi[p, 0] - o0) * i0
@@ -41,7 +41,7 @@ def _slab(lo, hi, p, o0, o1, o2, i0, i1, i2):
     return max(tnear, min(t1, t2)), min(tfar, max(t1, t2))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _sphere(centre, radius, q, o0, o1, o2, d0, d1, d2):
     """(discriminant, nearer root t) of the ray o + t d against sphere q of (centre, radius)."""
     c0, c1, c2 = centre[q, 0] - o0, centre[q, 1] - o1, centre[q, 2] - o2
@@ -52,7 +52,7 @@ def _sphere(centre, radius, q, o0, o1, o2, d0, d1, d2):
     return disc, _F((b - _F(np.sqrt(max(disc, _ZERO)))) / dd)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _hit(p, o0, o1, o2, d0, d1, d2, i0, i1, i2, lo, hi, centre, radius, n_boxes, near):
     """Ray parameter of the hit of primitive p by the ray o + t d (i = 1 / d), or -1 for none."""
     if p < n_boxes:
@@ -62,7 +62,7 @@ def _hit(p, o0, o1, o2, d0, d1, d2, i0, i1, i2, lo, hi, centre, radius, n_boxes,
     return t if disc >= _ZERO and t > near else _F(-1.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _lower(key, r, p, t, fbuf, ibuf) -> None:
     """key[r] = min(key[r], key of a hit of primitive p at depth t) (t < 0: no hit)."""
     if t >= _ZERO:

@@ -36,23 +36,29 @@ _GRID = np.random.default_rng(20240611).random((_N, _N))
 _LATTICE = np.pad(_GRID, ((0, 1), (0, 1)), mode="wrap").reshape(-1).astype(np.float32)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _index(ix: int, iy: int, seed: int) -> int:
     return ((iy + 59 * seed) & (_N - 1)) * (_N + 1) + ((ix + 101 * seed) & (_N - 1))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def cell_hash(x: float, y: float, seed: int) -> float:
     """Uniform [0, 1) constant over each unit cell of (x, y) (periodic every 256 cells)."""
     return np.float64(_LATTICE[_index(np.int64(np.floor(x)), np.int64(np.floor(y)), seed)])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
+def _mod(a: float, b: float) -> float:
+    """a modulo b with the sign of b (as torch.remainder: a - floor(a / b) * b; numba's % is much slower)."""
+    return a - np.floor(a / b) * b
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _lerp(a: float, b: float, w: float) -> float:
     return a + w * (b - a)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def value_noise(x: float, y: float, seed: int) -> float:
     """Smooth 2D value noise in [0, 1) with unit feature size (bilinear with smoothstep over the lattice)."""
     fx, fy = np.floor(x), np.floor(y)
@@ -74,7 +80,7 @@ def fbm(x: float, y: float, seed: int, octaves: int) -> float:
     return total / norm
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _ground(x, y, junction_x, cross_len, street, lot):
     """Road (asphalt, lane markings, crosswalks) and off-road ground at (x, y) on z = 0.
 
@@ -103,7 +109,7 @@ def _ground(x, y, junction_x, cross_len, street, lot):
         v = 0.6 + 0.6 * fbm(x * 0.8, y * 0.8, 6, 3)
         r, g, b = lot[0] * v, lot[1] * v, lot[2] * v
     lanes_half = lanes * lane_w / 2
-    dash = x % 9.0 < 3.0
+    dash = _mod(x, 9.0) < 3.0
     main = on_main and not in_junction
     white = main and abs(ay - lanes_half + 0.15) < 0.07
     yellow = double_yellow > 0.5 and main and abs(ay - 0.13) < 0.06
@@ -112,9 +118,9 @@ def _ground(x, y, junction_x, cross_len, street, lot):
     if lanes >= 4:
         white = white or (main and dash and abs(ay - lane_w) < 0.06)
     zebra = cross_half + sidewalk + 0.5 < dxj < cross_half + sidewalk + 3.5
-    white = white or (on_main and zebra and ay < lanes_half and y % 1.2 < 0.6)
+    white = white or (on_main and zebra and ay < lanes_half and _mod(y, 1.2) < 0.6)
     off_main = ay > road_half + sidewalk
-    white = white or (on_cross and off_main and dxj < 0.06 and y % 9.0 < 3.0)
+    white = white or (on_cross and off_main and dxj < 0.06 and _mod(y, 9.0) < 3.0)
     wear = 0.75 + 0.25 * n2
     if yellow:
         return 0.62 * wear, 0.42 * wear, 0.06 * wear
@@ -123,7 +129,7 @@ def _ground(x, y, junction_x, cross_len, street, lot):
     return r, g, b
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _facade(p0, p1, z, n1, n2, color, prm, top, q):
     """Building walls: brick / plaster / concrete-glass grid with windows, a door or a shop front; roofs.
 
@@ -174,7 +180,7 @@ def _facade(p0, p1, z, n1, n2, color, prm, top, q):
         # Bricks are far below a pixel at these image sizes: per-brick colour variation, no mortar lines
         # (they would alias into moire).
         row = np.floor(z / 0.075)
-        v = 0.75 + 0.3 * cell_hash(s / 0.22 + 0.5 * (row % 2), row, 8) + 0.2 * n_big
+        v = 0.75 + 0.3 * cell_hash(s / 0.22 + 0.5 * _mod(row, 2.0), row, 8) + 0.2 * n_big
     else:
         v = 0.85 + 0.3 * n_big
         if fz < 0.05 and floor >= 1:
@@ -182,7 +188,7 @@ def _facade(p0, p1, z, n1, n2, color, prm, top, q):
     return color[q, 0] * v, color[q, 1] * v, color[q, 2] * v
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _albedo(m, p0, p1, p2, n1, n2, q, color, prm, top, junction_x, cross_len, street, lot):
     """Albedo (r, g, b) of a hit of material ``m`` at world point p with normal n (y and z components) on
     primitive ``q`` (its row of the tables ``color``, ``prm``, ``top``)."""
@@ -196,7 +202,7 @@ def _albedo(m, p0, p1, p2, n1, n2, q, color, prm, top, junction_x, cross_len, st
             v = 1.2
         else:
             v = 0.85 + 0.25 * value_noise(p0 * 3, p1 * 3, 11)
-            if p0 % 0.6 < 0.04 or p1 % 0.6 < 0.04:  # joints between the paving tiles
+            if _mod(p0, 0.6) < 0.04 or _mod(p1, 0.6) < 0.04:  # joints between the paving tiles
                 v *= 0.8
     elif m == FOLIAGE:
         q0, q1, q2 = p0 * 2.2, p1 * 2.2, p2 * 2.2
@@ -213,7 +219,7 @@ def _albedo(m, p0, p1, p2, n1, n2, q, color, prm, top, junction_x, cross_len, st
     return color[q, 0] * v, color[q, 1] * v, color[q, 2] * v
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _sky(d0, d1, d2, light):
     """Sky colour (r, g, b) towards direction d; ``light`` as in :func:`shade`."""
     norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
