@@ -68,7 +68,8 @@ MAX_SIDE = 4096
 DISPARITY_SCALE = images.DISPARITY_STEPS
 SATURATED = 65535
 DISPARITY_MAX = (SATURATED - 2) / DISPARITY_SCALE
-PNG_COMPRESS_LEVEL = 6
+#: zlib level 2: 2.5x faster to encode than 6 on our renders, files 14 % larger.
+PNG_COMPRESS_LEVEL = 2
 #: Pairs per rendering task (one call of the render function).
 CHUNK = 16
 KINDS: tuple[str, ...] = ("left", "right", "disparity", "camera")
