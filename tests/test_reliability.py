@@ -290,12 +290,18 @@ def _weights(path: Path) -> dict:
     return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
 
 
+@pytest.fixture(scope="module")
+def whole_run(train_data, tmp_path_factory) -> Path:
+    """The uninterrupted run the killed ones must reproduce."""
+    whole = tmp_path_factory.mktemp("whole") / "run"
+    subprocess.run(_train_cmd(train_data, whole), check=True, capture_output=True, timeout=600)
+    return whole
+
+
 @pytest.mark.parametrize("kill_after_checkpoints", [0, 1, 2])
-def test_killed_training_resumes_bit_identically(train_data, tmp_path, kill_after_checkpoints):
+def test_killed_training_resumes_bit_identically(train_data, whole_run, tmp_path, kill_after_checkpoints):
     """kill -9 before the first last.ckpt (0), or right after the 1st or 2nd one; `--resume` then finishes the run
     with exactly the weights of an uninterrupted run (data order, augmentation and dropout are seeded per epoch)."""
-    whole = tmp_path / "whole"
-    subprocess.run(_train_cmd(train_data, whole), check=True, capture_output=True, timeout=600)
     run = tmp_path / "killed"
     proc = subprocess.Popen(_train_cmd(train_data, run), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     last, seen, stamp = run / "last.ckpt", 0, None
@@ -311,7 +317,7 @@ def test_killed_training_resumes_bit_identically(train_data, tmp_path, kill_afte
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     subprocess.run(_train_cmd(train_data, run) + ["--resume"], check=True, capture_output=True, timeout=600)
-    a, b = _weights(whole / "last.ckpt"), _weights(run / "last.ckpt")
+    a, b = _weights(whole_run / "last.ckpt"), _weights(run / "last.ckpt")
     assert a.keys() == b.keys() and all(bool((a[k] == b[k]).all()) for k in a)
 
 

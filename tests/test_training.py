@@ -13,7 +13,7 @@ import torch
 
 from stereocalib.cli import main
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.params import OUTPUTS
+from stereocalib.core.params import OUTPUTS, RIG_FIELDS
 from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
 from stereocalib.training.checkpoint import load_checkpoint
@@ -312,3 +312,21 @@ def test_comparison_networks_train_and_use_their_inputs(dataset, tmp_path, metho
     changed = model(left, right + 0.3)
     # Deep-Calib sees the left image only; Deep-Homo sees both.
     assert torch.equal(changed, model(left, right)) == (method == "deep-calib")
+
+
+def test_rig_outputs_train_with_the_baseline_loss_and_evaluate(dataset, tmp_path):
+    """The ``rig`` output set leaves out the reference pixel's disparity and 3D point (unpredictable from the
+    image); the baseline loss trains on the 11 rig parameters and the one estimator evaluates them."""
+    with pytest.raises(StereocalibError, match="has no 3D point"):
+        quick_config("sn-cpl-a", outputs="rig")
+    config = quick_config("sn-baseline", outputs="rig", max_epochs=3)
+    summary = train(config, dataset, tmp_path / "run", split="frames", progress=False)
+    loaded = load_checkpoint(tmp_path / "run" / "best.ckpt")
+    assert loaded.model.names == RIG_FIELDS
+    baseline = mean_predictor_error(loaded.codec, StereoDataModule(dataset, loaded.config).val_dataloader())
+    assert summary["val_error"] < 0.95 * baseline, (summary, baseline)
+    out = tmp_path / "eval"
+    args = ["evaluate", "--checkpoint", str(tmp_path / "run" / "best.ckpt"), "--data", str(dataset)]
+    assert main([*args, "--split", "test", "--out", str(out), "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["nmae"]) == set(RIG_FIELDS) and all(np.isfinite(v) for v in metrics["nmae"].values())

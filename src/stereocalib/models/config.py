@@ -13,11 +13,13 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT
+from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT, RIG_FIELDS
 from stereocalib.errors import StereocalibError
 
-#: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13.
-OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT}
+#: Output sets: ``all`` = the paper's 10 parameters + yaw, roll + X, Y, Z; ``paper`` = the paper's 13; ``rig`` = the
+#: 11 rig parameters alone, without the reference pixel's disparity and 3D point (which the image cannot show: the
+#: pixel is drawn at random), for the baseline loss (the CPL compares 3D points, so it needs them).
+OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT, "rig": RIG_FIELDS}
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,11 @@ class ModelConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise StereocalibError(f"config {name}: {getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        if self.loss != "baseline" and not set(POINT) <= set(OUTPUT_SETS[self.outputs]):
+            raise StereocalibError(
+                f"config outputs: {self.outputs!r} has no 3D point, which loss {self.loss!r} compares; "
+                "use loss 'baseline' or outputs 'all'"
+            )
         if len(self.input_size) != 2 or min(self.input_size) < 16:
             raise StereocalibError(f"config input_size: expected [W, H] >= 16 px, got {list(self.input_size)}")
         if not (self.min_disparity > 0 and self.min_disparity < float("inf")):

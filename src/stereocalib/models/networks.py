@@ -66,8 +66,8 @@ class CalibrationNet(nn.Module):
         if arch not in ARCHS:
             raise ValueError(f"unknown arch {arch!r}; choose one of {ARCHS}")
         missing = [n for n in POINT if n not in outputs]
-        if missing:
-            raise ValueError(f"outputs must include the 3D point {POINT} (missing {missing})")
+        if missing and loss != "baseline":
+            raise ValueError(f"loss {loss!r} needs the 3D point {POINT} among the outputs (missing {missing})")
         if head not in HEADS:
             raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
         self.arch = arch
@@ -135,6 +135,8 @@ class CalibrationNet(nn.Module):
         """Metres dividing the CPL's X, Y, Z errors: the training-set std of each coordinate of the reference
         point, at least :data:`MIN_POINT_SCALE` (a coordinate that barely varies, e.g. Z of ground points only,
         must not blow its errors up)."""
+        if not set(POINT) <= set(self.names):  # the baseline loss without the point does not use it
+            return torch.ones(3)
         return self.codec.std[[self.codec.index(n) for n in POINT]].clamp(min=MIN_POINT_SCALE)
 
     def loss(self, z_pred: Tensor, batch: dict) -> tuple[Tensor, Tensor]:

@@ -55,7 +55,8 @@ class TrainConfig:
     only, Deep-Calib) | ``average`` (the training-set mean, no training); head: ``mlp`` (the paper's Dense
     120-84-1 per output) | ``linear`` (one dense layer, Deep-Homo); shared: MN with one
     backbone for both images (Siamese); backbone / pretrained: see :mod:`stereocalib.models.backbones`;
-    loss: ``baseline`` | ``cpl-u`` | ``cpl-a``; outputs: ``all`` (15) | ``paper`` (13, the cvgl protocol);
+    loss: ``baseline`` | ``cpl-u`` | ``cpl-a``; outputs: ``all`` (15) | ``paper`` (13, the cvgl protocol) |
+    ``rig`` (11, baseline loss only);
     points: CPL points per sample (1 = the reference pixel; K > 1 adds K - 1 pixels from the true disparity map);
     min_disparity: px guard before dividing by a disparity; input_size: network input [W, H] px (images are
     resized, labels are scale-free so nothing else changes); lr_schedule: ``constant`` | ``onecycle`` |

@@ -1,0 +1,185 @@
+"""The ablation of issue 17: one factor at a time against SN-Baseline on the same `driving-episodes` data.
+
+Run: ``python bench/ablation.py [--cells NAME ...] [--list]`` (resumable: a cell whose ``metrics.json`` exists is
+skipped, a stopped training resumes from its ``last.ckpt``). Every cell trains on the benchmark's
+``driving-episodes`` dataset of run size ``full`` (6,000 pairs at 224x112, test rigs never seen in training;
+made by ``stereocalib benchmark`` when missing), at the benchmark's settings unless the cell changes them:
+backbone ``small``, network input 128x64, batch 32, 12 epochs, seed 0. Results: ``bench/results/ablation/<cell>/``
+(the evaluation's files and ``cell.json`` with the commands) and the table ``bench/results/ablation/table.md``;
+trained runs in ``bench/work/ablation/<cell>/``. Cells marked ``reuse`` are the benchmark's own cells, which run
+the same commands: their results are read from ``bench/results/driving-episodes/<method>/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results" / "ablation"
+WORK = ROOT / "bench" / "work"
+CONFIGS = ROOT / "bench" / "ablation"
+DATA = WORK / "data" / "driving-episodes-full"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One ablation cell: a config (built-in name or a YAML in bench/ablation/) and the factor it changes."""
+
+    name: str
+    factor: str
+    config: str
+    epochs: int = 12
+    seed: int = 0
+    input_size: str = "128x64"
+    reuse: str | None = None  # a benchmark cell running exactly these commands
+
+
+CELLS = (
+    Cell("sn-baseline", "reference: SN-Baseline, 15 outputs", "sn-baseline", reuse="sn-baseline"),
+    Cell(
+        "abl-rig-outputs", "outputs: the 11 rig parameters (no reference-pixel disparity, X, Y, Z)", "abl-rig-outputs"
+    ),
+    Cell("sn-baseline-seed1", "training seed 1 (run-to-run noise)", "sn-baseline", seed=1),
+    Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
+    Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
+    Cell("sn-baseline-40ep", "40 epochs instead of 12", "sn-baseline", epochs=40),
+    Cell(
+        "sn-baseline-224",
+        "network input 224x112 (full resolution) instead of 128x64",
+        "sn-baseline",
+        input_size="224x112",
+    ),
+    Cell("abl-constant-lr", "constant learning rate (the paper's) instead of one-cycle", "abl-constant-lr"),
+    Cell("abl-no-mirror", "no mirror-and-swap augmentation", "abl-no-mirror"),
+)
+
+
+def _config_arg(cell: Cell) -> str:
+    path = CONFIGS / f"{cell.config}.yaml"
+    return str(path.relative_to(ROOT)) if path.is_file() else cell.config
+
+
+def _commands(cell: Cell) -> list[list[str]]:
+    run = WORK / "ablation" / cell.name
+    train = ["train", "--config", _config_arg(cell), "--data", str(DATA.relative_to(ROOT)), "--out",
+             str(run.relative_to(ROOT)), "--max-epochs", str(cell.epochs), "--batch-size", "32", "--split", "episodes",
+             "--seed", str(cell.seed), "--backbone", "small", "--input-size", cell.input_size]  # fmt: skip
+    out = (RESULTS / cell.name).relative_to(ROOT)
+    evaluate = ["evaluate", "--checkpoint", str((run / "best.ckpt").relative_to(ROOT)), "--data",
+                str(DATA.relative_to(ROOT)), "--split", "test", "--out", str(out)]  # fmt: skip
+    return [train, evaluate]
+
+
+def _stereocalib(args: list[str], log: Path) -> None:
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a", encoding="utf-8") as fh:
+        fh.write(f"\n$ stereocalib {' '.join(args)}\n")
+        fh.flush()
+        code = subprocess.call(
+            [sys.executable, "-m", "stereocalib", *args], cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT
+        )
+    if code:
+        sys.exit(f"ablation: stereocalib {args[0]} failed (exit {code}); see {log}")
+
+
+def run_cell(cell: Cell) -> None:
+    out = RESULTS / cell.name
+    if cell.reuse or (out / "metrics.json").exists():
+        return
+    if not (DATA / "meta.json").exists() or not json.loads((DATA / "meta.json").read_text()).get("complete"):
+        _stereocalib(["benchmark", "--protocols", "driving-episodes", "--methods", "average", "--workers", "2"],
+                     WORK / "logs" / "ablation-data.log")  # fmt: skip
+    print(f"[{cell.name}] {cell.factor}", flush=True)
+    t0 = time.time()
+    train, evaluate = _commands(cell)
+    run = WORK / "ablation" / cell.name
+    if not (run / "done").exists():
+        _stereocalib(train + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{cell.name}.log")
+        (run / "done").write_text(time.strftime("%Y-%m-%d %H:%M:%S\n"))
+    _stereocalib(evaluate, run.parent / f"{cell.name}.log")
+    commands = [" ".join(["stereocalib", *c]) for c in (train, evaluate)]
+    record = {"cell": cell.name, "factor": cell.factor, "commands": commands, "seconds": round(time.time() - t0, 1)}
+    (out / "cell.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+def summary(folder: Path) -> dict[str, float]:
+    """The table's numbers from a cell's evaluation: fx NMAE and median relative error, HFoV median error and
+    fraction within 5 deg, baseline and height (tz) median errors."""
+    metrics = json.loads((folder / "metrics.json").read_text())
+    p = pd.read_csv(folder / "predictions.csv")
+
+    def hfov(fx: pd.Series) -> np.ndarray:
+        return np.degrees(2 * np.arctan(p["width"] / (2 * fx)))
+
+    return {
+        "fx_nmae": metrics["nmae"]["fx"],
+        "fx_median_pct": 100 * float(np.median(np.abs(p["pred_fx"] / p["true_fx"] - 1))),
+        "hfov_median_deg": float(np.median(np.abs(hfov(p["pred_fx"]) - hfov(p["true_fx"])))),
+        "hfov_within_5": metrics["hfov_acc"]["5"],
+        "baseline_median_cm": 100 * metrics["median_ae"]["baseline"],
+        "height_median_cm": 100 * metrics["median_ae"]["tz"],
+        "n": metrics["n"],
+    }
+
+
+def write_table() -> None:
+    rows = []
+    for cell in CELLS:
+        folder = ROOT / "bench" / "results" / "driving-episodes" / cell.reuse if cell.reuse else RESULTS / cell.name
+        if (folder / "metrics.json").exists():
+            rows.append({"cell": cell.name, "factor": cell.factor, **summary(folder)})
+    lines = [
+        "# Ablation on `driving-episodes` (issue 17)\n",
+        "Generated by `python bench/ablation.py`. Test split: 600 pairs of 50 rigs never seen in training; SN with the "
+        "`small` backbone, input 128x64, batch 32, 12 epochs, seed 0 unless the factor says otherwise; one seed a "
+        "cell (see the seed-1 row for the run-to-run spread). Commands per cell in `<cell>/cell.json` (reused "
+        "benchmark cells: `../driving-episodes/<cell>/cell.json`).\n",
+        "| cell | factor | fx NMAE | fx median err [%] | HFoV median err [deg] | HFoV within 5 deg "
+        "| baseline median [cm] | height median [cm] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['cell']} | {r['factor']} | {r['fx_nmae']:.3f} | {r['fx_median_pct']:.1f} | "
+            f"{r['hfov_median_deg']:.2f} | {r['hfov_within_5']:.2f} | {r['baseline_median_cm']:.1f} | "
+            f"{r['height_median_cm']:.1f} |"
+        )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
+    clean = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()} for r in rows]
+    (RESULTS / "table.json").write_text(json.dumps(clean, indent=1) + "\n")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="issue 17's ablation on driving-episodes (resumable)")
+    ap.add_argument("--cells", nargs="+", help="run only these cells (default: all, in the table's order)")
+    ap.add_argument("--list", action="store_true", help="list the cells and their commands, run nothing")
+    args = ap.parse_args()
+    chosen = [c for c in CELLS if not args.cells or c.name in args.cells]
+    unknown = set(args.cells or ()) - {c.name for c in CELLS}
+    if unknown:
+        sys.exit(f"ablation: unknown cells {', '.join(sorted(unknown))} (known: {', '.join(c.name for c in CELLS)})")
+    for cell in chosen:
+        if args.list:
+            print(f"{cell.name}: {cell.factor}" + (f" (benchmark cell {cell.reuse})" if cell.reuse else ""))
+            for c in _commands(cell):
+                print("  stereocalib " + " ".join(c))
+            continue
+        run_cell(cell)
+        write_table()
+    if not args.list:
+        write_table()
+
+
+if __name__ == "__main__":
+    main()
