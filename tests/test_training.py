@@ -330,3 +330,11 @@ def test_rig_outputs_train_with_the_baseline_loss_and_evaluate(dataset, tmp_path
     assert main([*args, "--split", "test", "--out", str(out), "--quiet"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["nmae"]) == set(RIG_FIELDS) and all(np.isfinite(v) for v in metrics["nmae"].values())
+
+
+def test_training_with_full_augmentation_runs_and_learns(dataset, tmp_path):
+    config = quick_config("sn-cpl-a", augment="full", max_epochs=2)
+    summary = train(config, dataset, tmp_path / "run", split="frames", progress=False)
+    assert summary["global_step"] > 0 and np.isfinite(summary["val_error"])
+    with pytest.raises(StereocalibError, match="augment"):
+        quick_config("sn-cpl-a", augment="heavy")

@@ -61,9 +61,10 @@ class TrainConfig:
     min_disparity: px guard before dividing by a disparity; input_size: network input [W, H] px (images are
     resized, labels are scale-free so nothing else changes); lr_schedule: ``constant`` | ``onecycle`` |
     ``cosine``; patience: early-stopping epochs without a better validation error; mirror: the mirror-and-swap
-    augmentation; recompute_bn: re-estimate BatchNorm statistics over the training set after training;
-    bn_batches: at most this many training batches for it; towns: train and validate on these town styles only
-    (empty: all; the cross-town protocol trains on town 1).
+    augmentation; augment: ``none`` | ``photometric`` (camera and sensor randomisation) | ``full`` (that and a
+    centred zoom; :mod:`stereocalib.training.augment`); recompute_bn: re-estimate BatchNorm statistics over the
+    training set after training; bn_batches: at most this many training batches for it; towns: train and validate
+    on these town styles only (empty: all; the cross-town protocol trains on town 1).
     """
 
     method: str = "mn-cpl-a"
@@ -84,6 +85,7 @@ class TrainConfig:
     max_epochs: int = 30
     patience: int = 5
     mirror: bool = True
+    augment: str = "none"
     recompute_bn: bool = True
     bn_batches: int = 200
     seed: int = 0
@@ -96,6 +98,10 @@ class TrainConfig:
 
     def validate(self) -> None:
         _ = self.model  # ModelConfig checks the model keys (arch, backbone, loss, outputs, input size, ...)
+        from stereocalib.training.transforms import AUGMENTS
+
+        if self.augment not in AUGMENTS:
+            raise StereocalibError(f"config augment: {self.augment!r} is not one of {', '.join(AUGMENTS)}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise StereocalibError(f"config lr_schedule: {self.lr_schedule!r} is not one of {', '.join(LR_SCHEDULES)}")
         for name in ("points", "batch_size", "max_epochs", "bn_batches"):

@@ -1,4 +1,5 @@
-"""Sample transforms shared by training, evaluation and prediction: resizing, dense CPL points, mirroring.
+"""Sample transforms shared by training, evaluation and prediction: resizing, dense CPL points, mirroring, and
+(training only) the augmentations of :mod:`stereocalib.training.augment`.
 
 
 Mirror augmentation. Flipping both images left-right and swapping them is again a rectified pair: it is what the
@@ -24,6 +25,10 @@ import torch
 from stereocalib.core.images import resize
 from stereocalib.core.params import OUTPUTS
 from stereocalib.datasets.sample import target_vector
+from stereocalib.training import augment
+
+#: ``augment`` settings: none; ``photometric`` (camera and sensor); ``full`` (photometric and the centred zoom).
+AUGMENTS = ("none", "photometric", "full")
 
 
 def mirror_pixels(u: torch.Tensor, d: torch.Tensor, width: int) -> torch.Tensor:
@@ -49,20 +54,33 @@ class PrepareSample:
 
     ``size`` is the label resolution (W, H) of the original images; the images are resized to ``input_size``.
     ``points`` - 1 extra CPL pixels are drawn from the true disparity map; ``mirror``: with probability 1/2 the
-    pair is mirrored and swapped (training only). Random draws use ``generator`` (training: one seeded per sample
-    and epoch by :class:`~stereocalib.training.loaders.EpochSeeded`), else torch's global generator.
+    pair is mirrored and swapped (training only); ``augment`` (one of :data:`AUGMENTS`, training only) zooms first
+    and randomises the camera last. Random draws use ``generator`` (training: one seeded per sample and epoch by
+    :class:`~stereocalib.training.loaders.EpochSeeded`), else torch's global generator.
     """
 
-    def __init__(self, input_size: tuple[int, int], points: int = 1, mirror: bool = False) -> None:
+    def __init__(
+        self, input_size: tuple[int, int], points: int = 1, mirror: bool = False, augment: str = "none"
+    ) -> None:
+        if augment not in AUGMENTS:
+            raise ValueError(f"augment must be one of {AUGMENTS}, got {augment!r}")
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.points = int(points)
         self.mirror = mirror
+        self.augment = augment
 
     def __call__(self, sample: dict[str, Any], generator: torch.Generator | None = None) -> dict[str, Any]:
         left, right, rig = sample["left"], sample["right"], sample["rig"]
+        target, ref, disparity = sample["target"], sample["ref"], sample.get("disparity")
+        if self.augment == "full":
+            d_ref = float(target[OUTPUTS.index("disparity")])
+            (left, right), disparity, rig, (u_ref, v_ref, d_ref) = augment.zoom(
+                (left, right), disparity, rig, (float(ref[0]), float(ref[1]), d_ref), generator
+            )
+            ref = torch.tensor([u_ref, v_ref])
+            target = target_vector(rig, u_ref, v_ref, d_ref)
         H, W = left.shape[-2:]
-        target, ref = sample["target"], sample["ref"]
-        extra = sample_points(sample.get("disparity"), self.points - 1, generator)
+        extra = sample_points(disparity, self.points - 1, generator)
         if self.mirror and bool(torch.rand((), generator=generator) < 0.5):
             left, right = right.flip(-1), left.flip(-1)
             d_ref = float(target[OUTPUTS.index("disparity")])
@@ -71,6 +89,8 @@ class PrepareSample:
             ref = torch.tensor([u_ref, float(ref[1])])
             target = target_vector(rig, u_ref, float(ref[1]), d_ref)
             extra = torch.stack([mirror_pixels(extra[:, 0], extra[:, 2], W), extra[:, 1], extra[:, 2]], -1)
+        if self.augment != "none":
+            left, right = augment.photometric(left, right, generator)
         out = {
             "left": resize(left, self.input_size),
             "right": resize(right, self.input_size),
