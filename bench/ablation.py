@@ -6,8 +6,12 @@ skipped, a stopped training resumes from its ``last.ckpt``). Every cell trains o
 made by ``stereocalib benchmark`` when missing), at the benchmark's settings unless the cell changes them:
 backbone ``small``, network input 128x64, batch 32, 12 epochs, seed 0. Results: ``bench/results/ablation/<cell>/``
 (the evaluation's files and ``cell.json`` with the commands) and the table ``bench/results/ablation/table.md``;
-trained runs in ``bench/work/ablation/<cell>/``. Cells marked ``reuse`` are the benchmark's own cells, which run
-the same commands: their results are read from ``bench/results/driving-episodes/<method>/``.
+trained runs in ``bench/work/ablation/<cell>/``. The reference cell runs the benchmark's own ``sn-baseline``
+commands (with another ``--out``), so it also checks that the benchmark row reproduces.
+
+Real sets (``../shared/data/real`` and the bundled Middlebury motorcycle, for validation only, never trained on): each
+cell's checkpoint also calibrates them through the one estimator (no refinement, nothing known), and the table gives
+the median |fx error| per set (``<cell>/real.json``; skipped where the sets are absent).
 """
 
 from __future__ import annotations
@@ -29,6 +33,10 @@ RESULTS = ROOT / "bench" / "results" / "ablation"
 WORK = ROOT / "bench" / "work"
 CONFIGS = ROOT / "bench" / "ablation"
 DATA = WORK / "data" / "driving-episodes-full"
+REAL = ROOT.parent / "shared" / "data" / "real"
+#: Short column names of the real sets of bench/real_data.py.
+REAL_COLUMNS = {"kitti-odometry-00": "KITTI 00", "kitti-odometry-06": "KITTI 06", "middlebury-2021": "artroom2",
+                "middlebury-2014": "motorcycle"}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -41,11 +49,10 @@ class Cell:
     epochs: int = 12
     seed: int = 0
     input_size: str = "128x64"
-    reuse: str | None = None  # a benchmark cell running exactly these commands
 
 
 CELLS = (
-    Cell("sn-baseline", "reference: SN-Baseline, 15 outputs", "sn-baseline", reuse="sn-baseline"),
+    Cell("sn-baseline", "reference: SN-Baseline, 15 outputs (the benchmark's cell)", "sn-baseline"),
     Cell(
         "abl-rig-outputs", "outputs: the 11 rig parameters (no reference-pixel disparity, X, Y, Z)", "abl-rig-outputs"
     ),
@@ -94,7 +101,7 @@ def _stereocalib(args: list[str], log: Path) -> None:
 
 def run_cell(cell: Cell) -> None:
     out = RESULTS / cell.name
-    if cell.reuse or (out / "metrics.json").exists():
+    if (out / "metrics.json").exists():
         return
     if not (DATA / "meta.json").exists() or not json.loads((DATA / "meta.json").read_text()).get("complete"):
         _stereocalib(["benchmark", "--protocols", "driving-episodes", "--methods", "average", "--workers", "2"],
@@ -110,6 +117,38 @@ def run_cell(cell: Cell) -> None:
     commands = [" ".join(["stereocalib", *c]) for c in (train, evaluate)]
     record = {"cell": cell.name, "factor": cell.factor, "commands": commands, "seconds": round(time.time() - t0, 1)}
     (out / "cell.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+def real_errors(checkpoint: Path) -> dict[str, dict[str, float]]:
+    """Median |error| of fx and baseline [%] per real set for the network of ``checkpoint`` (network row: no
+    refinement, nothing known); empty where the real sets are absent."""
+    from real_data import errors, real_sets
+
+    from stereocalib.inference.calibrator import Calibrator
+
+    if not REAL.is_dir():
+        return {}
+    calibrator = Calibrator.load(checkpoint)
+    out = {}
+    for s in real_sets(REAL):
+        found = [errors(calibrator.predict(left, right), s["truth"]) for _name, left, right in s["pairs"]]
+        key = next(k for k in REAL_COLUMNS if s["name"].startswith(k))
+        out[key] = {n: float(np.median([e[n] for e in found])) for n in ("fx", "baseline")} | {"pairs": len(found)}
+    return out
+
+
+def _write_real(cell: Cell) -> None:
+    run = WORK / "ablation" / cell.name
+    path = RESULTS / cell.name / "real.json"
+    if path.exists() or not (run / "best.ckpt").exists() or not REAL.is_dir():
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(
+        json.dumps(
+            {"checkpoint": str((run / "best.ckpt").relative_to(ROOT)), **real_errors(run / "best.ckpt")}, indent=1
+        )
+        + "\n"
+    )
 
 
 def summary(folder: Path) -> dict[str, float]:
@@ -135,24 +174,33 @@ def summary(folder: Path) -> dict[str, float]:
 def write_table() -> None:
     rows = []
     for cell in CELLS:
-        folder = ROOT / "bench" / "results" / "driving-episodes" / cell.reuse if cell.reuse else RESULTS / cell.name
+        folder = RESULTS / cell.name
         if (folder / "metrics.json").exists():
-            rows.append({"cell": cell.name, "factor": cell.factor, **summary(folder)})
+            _write_real(cell)
+            real_path = RESULTS / cell.name / "real.json"
+            real = json.loads(real_path.read_text()) if real_path.exists() else {}
+            fx_real = {REAL_COLUMNS[k]: real[k]["fx"] for k in REAL_COLUMNS if k in real}
+            rows.append({"cell": cell.name, "factor": cell.factor, **summary(folder), "real_fx_pct": fx_real})
     lines = [
         "# Ablation on `driving-episodes` (issue 17)\n",
         "Generated by `python bench/ablation.py`. Test split: 600 pairs of 50 rigs never seen in training; SN with the "
         "`small` backbone, input 128x64, batch 32, 12 epochs, seed 0 unless the factor says otherwise; one seed a "
-        "cell (see the seed-1 row for the run-to-run spread). Commands per cell in `<cell>/cell.json` (reused "
-        "benchmark cells: `../driving-episodes/<cell>/cell.json`).\n",
+        "cell (see the seed-1 row for the run-to-run spread). Commands per cell in `<cell>/cell.json`.\n",
+        "Real columns: median |fx error| [%] of the network alone on KITTI 00 (5 colour pairs), KITTI 06 (11 grey "
+        "pairs), Middlebury 2021 artroom2 and 2014 motorcycle (one pair each).\n",
         "| cell | factor | fx NMAE | fx median err [%] | HFoV median err [deg] | HFoV within 5 deg "
-        "| baseline median [cm] | height median [cm] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| baseline median [cm] | height median [cm] | "
+        + " | ".join(f"{c} fx [%]" for c in REAL_COLUMNS.values())
+        + " |",
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(REAL_COLUMNS),
     ]
     for r in rows:
         lines.append(
             f"| {r['cell']} | {r['factor']} | {r['fx_nmae']:.3f} | {r['fx_median_pct']:.1f} | "
             f"{r['hfov_median_deg']:.2f} | {r['hfov_within_5']:.2f} | {r['baseline_median_cm']:.1f} | "
-            f"{r['height_median_cm']:.1f} |"
+            f"{r['height_median_cm']:.1f} | "
+            + " | ".join(f"{r['real_fx_pct'][c]:.0f}" if c in r["real_fx_pct"] else "-" for c in REAL_COLUMNS.values())
+            + " |"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
@@ -171,7 +219,7 @@ def main() -> None:
         sys.exit(f"ablation: unknown cells {', '.join(sorted(unknown))} (known: {', '.join(c.name for c in CELLS)})")
     for cell in chosen:
         if args.list:
-            print(f"{cell.name}: {cell.factor}" + (f" (benchmark cell {cell.reuse})" if cell.reuse else ""))
+            print(f"{cell.name}: {cell.factor}")
             for c in _commands(cell):
                 print("  stereocalib " + " ".join(c))
             continue
