@@ -49,6 +49,7 @@ class Cell:
     epochs: int = 12
     seed: int = 0
     input_size: str = "128x64"
+    backbone: str = "small"
 
 
 CELLS = (
@@ -56,6 +57,7 @@ CELLS = (
     Cell(
         "abl-rig-outputs", "outputs: the 11 rig parameters (no reference-pixel disparity, X, Y, Z)", "abl-rig-outputs"
     ),
+    Cell("abl-augment", "training augmentation: photometric and the centred zoom", "abl-augment"),
     Cell("sn-baseline-seed1", "training seed 1 (run-to-run noise)", "sn-baseline", seed=1),
     Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
     Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
@@ -65,6 +67,12 @@ CELLS = (
         "network input 224x112 (full resolution) instead of 128x64",
         "sn-baseline",
         input_size="224x112",
+    ),
+    Cell(
+        "abl-pretrained",
+        "backbone: ImageNet-initialised EfficientNet-Lite0 instead of the small CNN",
+        "abl-pretrained",
+        backbone="efficientnet_lite0",
     ),
     Cell("abl-constant-lr", "constant learning rate (the paper's) instead of one-cycle", "abl-constant-lr"),
     Cell("abl-no-mirror", "no mirror-and-swap augmentation", "abl-no-mirror"),
@@ -80,7 +88,7 @@ def _commands(cell: Cell) -> list[list[str]]:
     run = WORK / "ablation" / cell.name
     train = ["train", "--config", _config_arg(cell), "--data", str(DATA.relative_to(ROOT)), "--out",
              str(run.relative_to(ROOT)), "--max-epochs", str(cell.epochs), "--batch-size", "32", "--split", "episodes",
-             "--seed", str(cell.seed), "--backbone", "small", "--input-size", cell.input_size]  # fmt: skip
+             "--seed", str(cell.seed), "--backbone", cell.backbone, "--input-size", cell.input_size]  # fmt: skip
     out = (RESULTS / cell.name).relative_to(ROOT)
     evaluate = ["evaluate", "--checkpoint", str((run / "best.ckpt").relative_to(ROOT)), "--data",
                 str(DATA.relative_to(ROOT)), "--split", "test", "--out", str(out)]  # fmt: skip
