@@ -175,3 +175,28 @@ def test_preset_lookup_and_episode_layout():
     fpe = PRESETS["driving"].frames_per_episode
     assert episode_of("driving", 2 * fpe + 3) == (2, 3)
     assert episode_of("cvgl", 61) == (1, 1)
+
+
+def test_varied_preset_keeps_the_rigs_and_varies_the_towns():
+    """`varied` draws its style and light variations from a stream of their own: the same rigs and drives as
+    `driving`, other streets; variety 0 draws nothing and returns the town style itself."""
+    from stereocalib.synth.world import TOWNS, build_episode, varied_style
+
+    g = np.random.default_rng(0)
+    state = g.bit_generator.state
+    assert varied_style(TOWNS[1], g, 0.0) is TOWNS[1] and g.bit_generator.state == state
+    for episode in range(6):
+        a, b = build_episode("driving", 4, episode), build_episode("varied", 4, episode)
+        assert a.style == TOWNS[a.town] and b.style != a.style and b.town == a.town
+        st = b.style
+        assert 1 <= st.floors[0] <= st.floors[1] and st.lanes in (2, 4) and min(st.lane_w + st.block) > 0
+        assert all(0 <= c <= 1 for rgb in (*st.facades, st.ground) for c in rgb) and b.env.haze_m > 0
+    assert get_preset("varied").frames_per_episode == get_preset("driving").frames_per_episode
+    for episode in (0, 1, 3):
+        assert (
+            sample_rig(get_preset("varied"), 4, episode, SIZE).rig
+            == sample_rig(get_preset("driving"), 4, episode, SIZE).rig
+        )
+    left_d = render_samples("driving", 4, [13], size=SIZE)[0]
+    left_v = render_samples("varied", 4, [13], size=SIZE)[0]
+    assert left_d.rig == left_v.rig and not np.array_equal(left_d.left, left_v.left)

@@ -37,7 +37,7 @@ from stereocalib.errors import StereocalibError
 Range = tuple[float, float]
 
 # Seed-stream tags: every random number derives from (seed, episode[, frame], tag) through these.
-STREAM_RIG, STREAM_WORLD, STREAM_DRIVE, STREAM_FRAME, STREAM_SENSOR = 11, 12, 13, 14, 15
+STREAM_RIG, STREAM_WORLD, STREAM_DRIVE, STREAM_FRAME, STREAM_SENSOR, STREAM_VARIETY = 11, 12, 13, 14, 15, 16
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,7 @@ class Preset:
     mount: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # left camera x, y, z [m], pitch [deg]
     mount_origin_height: float = 0.0
     center_turn: bool = False  # the frames are shifted along the drive so that its turn falls mid-episode
+    variety: float = 0.0  # domain randomisation of the town styles and the light, 0 (none) to 1 (world.varied_style)
 
     def config_of(self, episode: int) -> int:
         """The rig configuration an episode uses (the episode itself when configurations are not fixed)."""
@@ -146,6 +147,11 @@ PRESETS["drive"] = dataclasses.replace(
     turn_probability=1.0,
     center_turn=True,
 )
+
+
+# Domain randomisation (docs/design.md section 3.2): the driving rigs in streets and light that stray from the two
+# town styles (layouts, densities, building sizes and colours, haze, sun), for networks that must meet real towns.
+PRESETS["varied"] = dataclasses.replace(PRESETS["driving"], name="varied", variety=1.0)
 
 
 def get_preset(name: str) -> Preset:

@@ -41,7 +41,6 @@ from stereocalib.synth.world import (
     GROUND,
     N_PARAM,
     SKY,
-    TOWNS,
     Episode,
     Prims,
     build_episode,
@@ -99,7 +98,7 @@ class _Shader:
             f64(np.concatenate([np.zeros((2, 3)), prims.box_color, prims.sphere_color])),
             f64(np.concatenate([np.zeros((2, N_PARAM)), prims.box_param, np.zeros((ns, N_PARAM))])),
             f64(np.concatenate([np.zeros(2), prims.boxes[:, 5], prims.spheres[:, 2] + prims.spheres[:, 3]])),
-            *textures.street_arrays(ep.layout, TOWNS[ep.town]),
+            *textures.street_arrays(ep.layout, ep.style),
             textures.light_array(ep.env),
         )
 

@@ -13,13 +13,14 @@ Every random number of an episode comes from ``rng(seed, episode, STREAM_WORLD)`
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
-from stereocalib.synth.presets import STREAM_WORLD, get_preset, rng
+from stereocalib.synth.presets import STREAM_VARIETY, STREAM_WORLD, get_preset, rng
 
 # Material ids (prim kinds for shading).
 SKY, GROUND, SIDEWALK, BUILDING, TRUNK, FOLIAGE, POLE, LAMP, CAR_BODY, CAR_CABIN, WHEEL, PAINTED = range(12)
@@ -277,6 +278,7 @@ class Episode:
     """Everything episode-level: town, layout, static primitives, traffic, drive, frame positions, light."""
 
     town: int
+    style: TownStyle  # the town's style, varied for presets with variety > 0
     layout: Layout
     static: Prims
     traffic: Traffic
@@ -403,6 +405,64 @@ def _environment(g: np.random.Generator) -> Environment:
     )
 
 
+def varied_style(st: TownStyle, g: np.random.Generator, v: float) -> TownStyle:
+    """A random variation of a town style (domain randomisation); ``v`` in [0, 1] scales how far it strays: range
+    scales by factors up to the bounds below (log-uniform), colours mixed with random ones, lane count and centre
+    line re-drawn with probability v. v = 0 returns ``st`` itself and draws nothing."""
+    if v <= 0:
+        return st
+
+    def factor(lo: float, hi: float) -> float:
+        return math.exp(v * g.uniform(math.log(lo), math.log(hi)))
+
+    def scaled(r: tuple[float, float], lo: float, hi: float) -> tuple[float, float]:
+        f = factor(lo, hi)
+        return (r[0] * f, r[1] * f)
+
+    def colour(c) -> tuple[float, float, float]:
+        w = v * g.uniform(0.3, 1.0)
+        return tuple(np.clip((1 - w) * np.asarray(c) + w * g.uniform(0.04, 0.8, 3), 0.0, 1.0))
+
+    f = factor(0.5, 2.5)
+    lo = max(1, round(st.floors[0] * f))
+    palette = [st.facades[int(g.integers(len(st.facades)))] for _ in range(6)]
+    return dataclasses.replace(
+        st,
+        lanes=int(g.choice([2, 4])) if g.random() < v else st.lanes,
+        lane_w=scaled(st.lane_w, 0.85, 1.15),
+        parking_prob=float(np.clip(st.parking_prob + v * g.uniform(-0.7, 0.3), 0.0, 1.0)),
+        sidewalk=scaled(st.sidewalk, 0.5, 1.6),
+        block=scaled(st.block, 0.6, 1.8),
+        floors=(lo, max(lo, round(st.floors[1] * f))),
+        floor_h=scaled(st.floor_h, 0.9, 1.2),
+        width=scaled(st.width, 0.6, 1.8),
+        setback=(st.setback[0], st.setback[1] + v * g.uniform(0.0, 4.0)),
+        facades=tuple(colour(c) for c in palette),
+        facade_styles=(0, 1, 2) if g.random() < v else st.facade_styles,
+        tree_spacing=scaled(st.tree_spacing, 0.4, 4.0),
+        crown=scaled(st.crown, 0.7, 1.4),
+        light_spacing=scaled(st.light_spacing, 0.6, 2.0),
+        light_h=scaled(st.light_h, 0.8, 1.4),
+        double_yellow=bool(g.random() < 0.5) if g.random() < v else st.double_yellow,
+        ground=colour(st.ground),
+    )
+
+
+def varied_environment(env: Environment, g: np.random.Generator, v: float) -> Environment:
+    """The light of an episode varied as :func:`varied_style` varies its town: haze from a few tens of metres to
+    clear air (0.35-3 times the town's), tinted and brighter or darker ambient light and sun, more or fewer clouds."""
+    if v <= 0:
+        return env
+    tint = np.exp(v * g.uniform(-0.15, 0.15, 3))
+    return dataclasses.replace(
+        env,
+        sun_rgb=env.sun_rgb * math.exp(v * g.uniform(-0.7, 0.3)),
+        ambient_rgb=env.ambient_rgb * tint * math.exp(v * g.uniform(-0.4, 0.4)),
+        haze_m=env.haze_m * math.exp(v * g.uniform(math.log(0.35), math.log(3.0))),
+        clouds=float(np.clip(env.clouds + v * g.uniform(-0.3, 0.4), 0.0, 1.0)),
+    )
+
+
 def build_episode(preset_name: str, seed: int, episode: int) -> Episode:
     """Build episode ``episode`` of ``seed`` (cached per process; deterministic)."""
     return _build_episode(preset_name, int(seed), int(episode))
@@ -412,7 +472,8 @@ def build_episode(preset_name: str, seed: int, episode: int) -> Episode:
 def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
     preset = get_preset(preset_name)
     town = preset.town_of(episode)
-    st = TOWNS[town]
+    variety = rng(seed, episode, STREAM_VARIETY)  # its own stream: presets without variety draw the same worlds
+    st = varied_style(TOWNS[town], variety, preset.variety)
     g = rng(seed, episode, STREAM_WORLD)
     lane_w = g.uniform(*st.lane_w)
     parking = 2.3 if g.random() < st.parking_prob else 0.0
@@ -507,8 +568,9 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
         double_yellow=st.double_yellow,
         x_range=(x_lo, x_hi),
     )
+    env = varied_environment(_environment(g), variety, preset.variety)
     return Episode(
-        town=town, layout=layout, static=b.prims(), traffic=traffic, path=path, frame_s=frame_s, env=_environment(g)
+        town=town, style=st, layout=layout, static=b.prims(), traffic=traffic, path=path, frame_s=frame_s, env=env
     )
 
 
