@@ -3,7 +3,7 @@
 Run: ``python bench/ablation.py [--cells NAME ...] [--list]`` (resumable: a cell whose ``metrics.json`` exists is
 skipped, a stopped training resumes from its ``last.ckpt``). Every cell trains on the benchmark's
 ``driving-episodes`` dataset of run size ``full`` (6,000 pairs at 224x112, test rigs never seen in training;
-made by ``stereocalib benchmark`` when missing), at the benchmark's settings unless the cell changes them:
+made by the benchmark's own generate step when missing), at the benchmark's settings unless the cell changes them:
 backbone ``small``, network input 128x64, batch 32, 12 epochs, seed 0. Results: ``bench/results/ablation/<cell>/``
 (the evaluation's files and ``cell.json`` with the commands) and the table ``bench/results/ablation/table.md``;
 trained runs in ``bench/work/ablation/<cell>/``. The reference cell runs the benchmark's own ``sn-baseline``
@@ -50,6 +50,7 @@ class Cell:
     seed: int = 0
     input_size: str = "128x64"
     backbone: str = "small"
+    preset: str = "driving"  # the training data's preset; every cell is tested on the driving-episodes test split
 
 
 CELLS = (
@@ -57,25 +58,31 @@ CELLS = (
     Cell(
         "abl-rig-outputs", "outputs: the 11 rig parameters (no reference-pixel disparity, X, Y, Z)", "abl-rig-outputs"
     ),
-    Cell("abl-augment", "training augmentation: photometric and the centred zoom", "abl-augment"),
     Cell("sn-baseline-seed1", "training seed 1 (run-to-run noise)", "sn-baseline", seed=1),
-    Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
-    Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
-    Cell("sn-baseline-40ep", "40 epochs instead of 12", "sn-baseline", epochs=40),
     Cell(
-        "sn-baseline-224",
-        "network input 224x112 (full resolution) instead of 128x64",
+        "abl-varied",
+        "training data: the `varied` preset (same rigs, randomised streets and light)",
         "sn-baseline",
-        input_size="224x112",
-    ),
+        preset="varied",
+    ),  # fmt: skip
+    Cell("abl-augment", "training augmentation: photometric and the centred zoom", "abl-augment"),
     Cell(
         "abl-pretrained",
         "backbone: ImageNet-initialised EfficientNet-Lite0 instead of the small CNN",
         "abl-pretrained",
         backbone="efficientnet_lite0",
     ),
+    Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
+    Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
     Cell("abl-constant-lr", "constant learning rate (the paper's) instead of one-cycle", "abl-constant-lr"),
     Cell("abl-no-mirror", "no mirror-and-swap augmentation", "abl-no-mirror"),
+    Cell(
+        "sn-baseline-224",
+        "network input 224x112 (full resolution) instead of 128x64",
+        "sn-baseline",
+        input_size="224x112",
+    ),
+    Cell("sn-baseline-40ep", "40 epochs instead of 12", "sn-baseline", epochs=40),
 )
 
 
@@ -84,9 +91,34 @@ def _config_arg(cell: Cell) -> str:
     return str(path.relative_to(ROOT)) if path.is_file() else cell.config
 
 
+def _data(preset: str) -> Path:
+    """The 6,000-pair episodes-split dataset of ``preset`` (the benchmark's ``driving-episodes`` for ``driving``)."""
+    return DATA if preset == "driving" else WORK / "data" / f"{preset}-episodes-full"
+
+
+def _ensure_data(preset: str) -> None:
+    """Make (or resume) the dataset of ``preset`` with the benchmark's own generate step (run size ``full``, seed 0,
+    2 workers; the driving renders are reused from a finished driving-frames dataset when there is one)."""
+    from stereocalib.benchmark.protocols import PROTOCOLS, SIZES
+    from stereocalib.benchmark.runner import BenchmarkRunner
+
+    if preset == "driving":
+        runner = BenchmarkRunner(SIZES["full"], RESULTS, WORK, CONFIGS, workers=2, log=lambda _line: None)
+        runner.dataset(PROTOCOLS["driving-episodes"])
+        return
+    meta = _data(preset) / "meta.json"
+    if meta.exists() and json.loads(meta.read_text()).get("complete"):
+        return
+    full, out = SIZES["full"], str(_data(preset).relative_to(ROOT))
+    split = PROTOCOLS["driving-episodes"].split
+    args = ["generate", "--preset", preset, "--pairs", str(full.pairs), "--size", full.size["driving"], "--seed", "0",
+            "--split", split, "--workers", "2", "--out", out, "--quiet"]  # fmt: skip
+    _stereocalib(args, WORK / "logs" / f"generate-{preset}.log")
+
+
 def _commands(cell: Cell) -> list[list[str]]:
     run = WORK / "ablation" / cell.name
-    train = ["train", "--config", _config_arg(cell), "--data", str(DATA.relative_to(ROOT)), "--out",
+    train = ["train", "--config", _config_arg(cell), "--data", str(_data(cell.preset).relative_to(ROOT)), "--out",
              str(run.relative_to(ROOT)), "--max-epochs", str(cell.epochs), "--batch-size", "32", "--split", "episodes",
              "--seed", str(cell.seed), "--backbone", cell.backbone, "--input-size", cell.input_size]  # fmt: skip
     out = (RESULTS / cell.name).relative_to(ROOT)
@@ -111,9 +143,8 @@ def run_cell(cell: Cell) -> None:
     out = RESULTS / cell.name
     if (out / "metrics.json").exists():
         return
-    if not (DATA / "meta.json").exists() or not json.loads((DATA / "meta.json").read_text()).get("complete"):
-        _stereocalib(["benchmark", "--protocols", "driving-episodes", "--methods", "average", "--workers", "2"],
-                     WORK / "logs" / "ablation-data.log")  # fmt: skip
+    for preset in {"driving", cell.preset}:
+        _ensure_data(preset)
     print(f"[{cell.name}] {cell.factor}", flush=True)
     t0 = time.time()
     train, evaluate = _commands(cell)
