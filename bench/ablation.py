@@ -96,7 +96,7 @@ def _data(preset: str) -> Path:
     return DATA if preset == "driving" else WORK / "data" / f"{preset}-episodes-full"
 
 
-def _ensure_data(preset: str) -> None:
+def ensure_data(preset: str) -> None:
     """Make (or resume) the dataset of ``preset`` with the benchmark's own generate step (run size ``full``, seed 0,
     2 workers; the driving renders are reused from a finished driving-frames dataset when there is one)."""
     from stereocalib.benchmark.protocols import PROTOCOLS, SIZES
@@ -113,7 +113,7 @@ def _ensure_data(preset: str) -> None:
     split = PROTOCOLS["driving-episodes"].split
     args = ["generate", "--preset", preset, "--pairs", str(full.pairs), "--size", full.size["driving"], "--seed", "0",
             "--split", split, "--workers", "2", "--out", out, "--quiet"]  # fmt: skip
-    _stereocalib(args, WORK / "logs" / f"generate-{preset}.log")
+    stereocalib_cli(args, WORK / "logs" / f"generate-{preset}.log")
 
 
 def _commands(cell: Cell) -> list[list[str]]:
@@ -127,7 +127,7 @@ def _commands(cell: Cell) -> list[list[str]]:
     return [train, evaluate]
 
 
-def _stereocalib(args: list[str], log: Path) -> None:
+def stereocalib_cli(args: list[str], log: Path) -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a", encoding="utf-8") as fh:
         fh.write(f"\n$ stereocalib {' '.join(args)}\n")
@@ -144,15 +144,15 @@ def run_cell(cell: Cell) -> None:
     if (out / "metrics.json").exists():
         return
     for preset in {"driving", cell.preset}:
-        _ensure_data(preset)
+        ensure_data(preset)
     print(f"[{cell.name}] {cell.factor}", flush=True)
     t0 = time.time()
     train, evaluate = _commands(cell)
     run = WORK / "ablation" / cell.name
     if not (run / "done").exists():
-        _stereocalib(train + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{cell.name}.log")
+        stereocalib_cli(train + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{cell.name}.log")
         (run / "done").write_text(time.strftime("%Y-%m-%d %H:%M:%S\n"))
-    _stereocalib(evaluate, run.parent / f"{cell.name}.log")
+    stereocalib_cli(evaluate, run.parent / f"{cell.name}.log")
     commands = [" ".join(["stereocalib", *c]) for c in (train, evaluate)]
     record = {"cell": cell.name, "factor": cell.factor, "commands": commands, "seconds": round(time.time() - t0, 1)}
     (out / "cell.json").write_text(json.dumps(record, indent=2) + "\n")
