@@ -1,0 +1,131 @@
+"""Issue 17's scale run: one network on tens of thousands of pairs for >= 40 epochs, resumable across sessions.
+
+Run: ``python bench/scale.py [--cell NAME] [--config C] [--preset driving|varied] [--pairs 30000] [--epochs 40]``.
+Every step resumes where a stop left it, also on a fresh machine:
+
+1. The training data: ``stereocalib generate`` of ``--pairs`` pairs (224x112, seed 0, episodes split) into
+   ``bench/work/data/<preset>-episodes-<pairs>``. The renderer is deterministic, so a fresh machine re-renders the
+   same files. With seed 0 its first 6,000 pairs are the benchmark's ``driving-episodes`` dataset and a rig's split
+   depends only on its own index, so the benchmark's 50 test rigs are test rigs here too and never trained on.
+2. Training into ``bench/work/scale/<cell>``. Whenever the trainer writes a new ``last.ckpt``, this script copies
+   the run's checkpoints, config and CSV logs to ``bench/results/scale/<cell>/run/`` (tracked: commit it), and a
+   run folder without ``last.ckpt`` is restored from there before ``--resume``.
+3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
+   and on the real sets, into ``bench/results/scale/<cell>/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import threading
+import time
+from pathlib import Path
+
+from ablation import DATA, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
+
+from stereocalib.benchmark.protocols import SIZES
+
+RESULTS = ROOT / "bench" / "results" / "scale"
+#: What is kept of a run folder between sessions (paths relative to the run).
+KEPT = ("config.yaml", "best.ckpt", "last.ckpt")
+
+
+def _keep(run: Path, kept: Path) -> None:
+    """Copy the run's checkpoints, config and CSV logs to ``kept`` (each file atomically)."""
+    files = [run / name for name in KEPT] + sorted(run.glob("logs/version_*/metrics.csv"))
+    for src in files:
+        if src.is_file():
+            dst = kept / src.relative_to(run)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            tmp = dst.with_name(dst.name + ".tmp")
+            shutil.copyfile(src, tmp)
+            tmp.replace(dst)
+
+
+def _restore(run: Path, kept: Path) -> None:
+    """Put the kept files back into a run folder that lost them (a fresh machine)."""
+    if (run / "last.ckpt").exists() or not (kept / "last.ckpt").exists():
+        return
+    shutil.copytree(kept, run, dirs_exist_ok=True)
+    print(f"restored {run.relative_to(ROOT)} from {kept.relative_to(ROOT)}", flush=True)
+
+
+def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
+    """Run ``stereocalib train`` while a watcher keeps every new last.ckpt."""
+    stop = threading.Event()
+
+    def watch() -> None:
+        seen = None
+        while not stop.wait(20):
+            last = run / "last.ckpt"
+            stamp = last.stat().st_mtime_ns if last.exists() else None
+            if stamp != seen:
+                time.sleep(2)  # the trainer writes best.ckpt beside it
+                _keep(run, kept)
+                seen = stamp
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        stereocalib_cli(args, log)
+    finally:
+        stop.set()
+        watcher.join()
+        _keep(run, kept)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="issue 17's scale run (resumable across sessions)")
+    ap.add_argument("--cell", default="sn-baseline-30k", help="name of the run and of its results folder")
+    ap.add_argument("--config", default="sn-baseline", help="built-in config or YAML (as for stereocalib train)")
+    ap.add_argument("--preset", default="driving", help="training data preset (driving or varied)")
+    ap.add_argument("--pairs", type=int, default=30000, help="training dataset size (all splits together)")
+    ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--backbone", default="small")
+    ap.add_argument("--input-size", default="128x64")
+    ap.add_argument("--batch-size", type=int, default=32)
+    ap.add_argument("--workers", type=int, default=2, help="rendering processes")
+    ap.add_argument("--train-args", default="", help="more `stereocalib train` options, e.g. '--accelerator gpu'")
+    a = ap.parse_args()
+
+    full = SIZES["full"]
+    data = WORK / "data" / f"{a.preset}-episodes-{a.pairs}"
+    gen = ["generate", "--preset", a.preset, "--pairs", str(a.pairs), "--size", full.size["driving"], "--seed", "0",
+           "--split", "episodes", "--workers", str(a.workers), "--out", str(data.relative_to(ROOT)),
+           "--quiet"]  # fmt: skip
+    logs = WORK / "logs"
+    print(f"[{a.cell}] data {data.relative_to(ROOT)}", flush=True)
+    stereocalib_cli(gen, logs / f"generate-{data.name}.log")
+    ensure_data("driving")
+
+    run, out = WORK / "scale" / a.cell, RESULTS / a.cell
+    kept = out / "run"
+    train = ["train", "--config", a.config, "--data", str(data.relative_to(ROOT)), "--out", str(run.relative_to(ROOT)),
+             "--max-epochs", str(a.epochs), "--batch-size", str(a.batch_size), "--split", "episodes", "--seed", "0",
+             "--backbone", a.backbone, "--input-size", a.input_size, "--quiet", *a.train_args.split()]  # fmt: skip
+    evaluate = ["evaluate", "--checkpoint", str((run / "best.ckpt").relative_to(ROOT)), "--data",
+                str(DATA.relative_to(ROOT)), "--split", "test", "--out", str(out.relative_to(ROOT))]  # fmt: skip
+    if not (kept / "done").exists():
+        run.parent.mkdir(parents=True, exist_ok=True)
+        _restore(run, kept)
+        t0 = time.time()
+        print(f"[{a.cell}] training, log {(logs / a.cell).relative_to(ROOT)}.log", flush=True)
+        _train(train + (["--resume"] if (run / "last.ckpt").exists() else []), run, kept, logs / f"{a.cell}.log")
+        (kept / "done").write_text(f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n")
+    _restore(run, kept)
+    stereocalib_cli(evaluate, logs / f"{a.cell}.log")
+    record = {
+        "cell": a.cell,
+        "commands": [" ".join(["stereocalib", *c]) for c in (gen, train, evaluate)],
+        "summary": summary(out),
+        "real": real_errors(run / "best.ckpt"),
+    }
+    (out / "cell.json").write_text(json.dumps(record, indent=1) + "\n")
+    print(json.dumps(record["summary"], indent=1))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
