@@ -58,6 +58,11 @@ CELLS = (
     Cell(
         "abl-rig-outputs", "outputs: the 11 rig parameters (no reference-pixel disparity, X, Y, Z)", "abl-rig-outputs"
     ),
+    Cell(
+        "abl-core-backbone",
+        "backbone trained by fx, fy, pitch, height and baseline only (the other 10 outputs are stop-gradient probes)",
+        "abl-core-backbone",
+    ),
     Cell("sn-baseline-seed1", "training seed 1 (run-to-run noise)", "sn-baseline", seed=1),
     Cell(
         "abl-varied",

@@ -145,3 +145,37 @@ def test_constant_label_is_standardised_with_unit_std():
     assert codec.std[codec.index("baseline")].item() == pytest.approx(
         targets[:, OUTPUTS.index("baseline")].std(unbiased=False).item(), rel=1e-5
     )
+
+
+@pytest.mark.parametrize("head", ["mlp", "linear"])
+def test_probe_outputs_train_their_heads_but_not_the_backbone(head):
+    """A probe's error reaches its own head and nothing else; any other output's error reaches the backbone. The
+    probes change no prediction (the stop-gradient is the identity forward) and round-trip through the config."""
+    from stereocalib.models.config import ModelConfig, build
+
+    torch.manual_seed(0)
+    config = ModelConfig(arch="sn", loss="baseline", head=head, probes=("u0", "ty"), input_size=(32, 16))
+    net = build(config).eval()
+    plain = build(ModelConfig.from_dict({**config.to_dict(), "probes": []})).eval()
+    plain.load_state_dict(net.state_dict())
+    assert ModelConfig.from_dict(config.to_dict()) == config
+    left, right = torch.rand(2, 3, 16, 32), torch.rand(2, 3, 16, 32)
+    z = net(left, right)
+    assert torch.equal(z, plain(left, right))
+    backbone = list(net.backbones.parameters())
+    for name, reaches_backbone in (("u0", False), ("ty", False), ("fx", True)):
+        net.zero_grad()
+        z = net(left, right)
+        z[:, net.names.index(name)].sum().backward()
+        grads = [p.grad for p in backbone if p.grad is not None]
+        assert bool(grads) and any(g.abs().sum() > 0 for g in grads) == reaches_backbone, name
+    with pytest.raises(StereocalibError, match="probes"):
+        ModelConfig(arch="sn", loss="baseline", outputs="rig", probes=("X",))
+    from stereocalib.training.config import TrainConfig
+
+    assert TrainConfig.from_dict({"arch": "sn", "loss": "baseline", "probes": ["u0", "ty"]}).model.probes == (
+        "u0",
+        "ty",
+    )
+    with pytest.raises(StereocalibError, match="probes: expected list"):
+        TrainConfig.from_dict({"arch": "sn", "loss": "baseline", "probes": "u0"})

@@ -28,7 +28,8 @@ class ModelConfig:
     :data:`stereocalib.models.backbones.BACKBONES`); shared (MN with one backbone for both images); head ``mlp`` |
     ``linear``; loss ``baseline`` | ``cpl-u`` | ``cpl-a`` (CPL-A holds learned weights); outputs ``all`` |
     ``paper``; min_disparity (px guard of the CPL layers); input_size (W, H) px the images are resized to;
-    pretrained: start from ImageNet weights when built for training."""
+    pretrained: start from ImageNet weights when built for training; probes: outputs whose heads read the features
+    through a stop-gradient (still trained and predicted, but their errors do not shape the backbone)."""
 
     arch: str = "mn"
     backbone: str = "small"
@@ -39,6 +40,7 @@ class ModelConfig:
     min_disparity: float = 0.01
     input_size: tuple[int, int] = (224, 112)
     pretrained: bool = False
+    probes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from stereocalib.models.backbones import BACKBONES
@@ -46,6 +48,7 @@ class ModelConfig:
         from stereocalib.models.networks import ARCHS, HEADS
 
         object.__setattr__(self, "input_size", tuple(int(v) for v in self.input_size))
+        object.__setattr__(self, "probes", tuple(str(v) for v in self.probes))
         choices = {"arch": ARCHS, "head": HEADS, "backbone": tuple(BACKBONES), "loss": LOSSES,
                    "outputs": tuple(OUTPUT_SETS)}  # fmt: skip
         for name, allowed in choices.items():
@@ -55,6 +58,12 @@ class ModelConfig:
             raise StereocalibError(
                 f"config outputs: {self.outputs!r} has no 3D point, which loss {self.loss!r} compares; "
                 "use loss 'baseline' or outputs 'all'"
+            )
+        unknown = [n for n in self.probes if n not in OUTPUT_SETS[self.outputs]]
+        if unknown or len(self.probes) >= len(OUTPUT_SETS[self.outputs]):
+            raise StereocalibError(
+                f"config probes: {', '.join(unknown) or 'every output'} cannot be a probe; name some of the "
+                f"outputs {', '.join(OUTPUT_SETS[self.outputs])} and leave at least one to train the backbone"
             )
         if len(self.input_size) != 2 or min(self.input_size) < 16:
             raise StereocalibError(f"config input_size: expected [W, H] >= 16 px, got {list(self.input_size)}")
@@ -68,6 +77,7 @@ class ModelConfig:
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
         out["input_size"] = list(self.input_size)
+        out["probes"] = list(self.probes)
         return out
 
     @classmethod
@@ -94,6 +104,7 @@ def build(config: ModelConfig, pretrained: bool | None = None):
         loss=config.loss,
         min_disparity=config.min_disparity,
         head=config.head,
+        probes=config.probes,
     )
 
 

@@ -46,7 +46,8 @@ class CalibrationNet(nn.Module):
 
     arch: one of :data:`ARCHS`; backbone: a name of :data:`stereocalib.models.backbones.BACKBONES`; shared: MN
     with one backbone for both images; outputs: predicted names (subset of OUTPUTS); loss: ``baseline`` |
-    ``cpl-u`` | ``cpl-a``; min_disparity: px guard of the CPL layers; head: one of :data:`HEADS`.
+    ``cpl-u`` | ``cpl-a``; min_disparity: px guard of the CPL layers; head: one of :data:`HEADS`; probes: outputs
+    whose heads see the features through a stop-gradient, so their loss terms train the head but not the backbone.
     For ``average`` the buffer ``constant`` holds the standardised training mean (set by :meth:`fit_average`).
     """
 
@@ -61,6 +62,7 @@ class CalibrationNet(nn.Module):
         loss: str = "cpl-a",
         min_disparity: float = 1e-3,
         head: str = "mlp",
+        probes: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if arch not in ARCHS:
@@ -72,6 +74,9 @@ class CalibrationNet(nn.Module):
             raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
         self.arch = arch
         self.codec = TargetCodec(outputs)
+        if set(probes) - set(self.codec.names):
+            raise ValueError(f"probes {sorted(set(probes) - set(self.codec.names))} are not among the outputs")
+        self.probes = tuple(n in probes for n in self.codec.names)
         n = len(self.codec.names)
         self.register_buffer("constant", torch.zeros(n) if arch == "average" else None)
         if arch == "average":
@@ -112,9 +117,15 @@ class CalibrationNet(nn.Module):
         if self.arch == "average":
             return self.constant.to(left.dtype).expand(left.shape[0], -1)
         f = self.features(left, right)
+        probed = f.detach() if any(self.probes) else f
         if len(self.heads) == 1 and isinstance(self.heads[0], nn.Linear):
-            return self.heads[0](f)
-        return torch.stack([head(f) for head in self.heads], -1)
+            z = self.heads[0](f)
+            return (
+                torch.where(torch.tensor(self.probes, device=z.device), self.heads[0](probed), z)
+                if any(self.probes)
+                else z
+            )
+        return torch.stack([head(probed if p else f) for head, p in zip(self.heads, self.probes)], -1)
 
     @torch.no_grad()
     def fit_average(self, targets: Tensor, sizes: Tensor) -> None:

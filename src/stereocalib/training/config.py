@@ -56,7 +56,8 @@ class TrainConfig:
     120-84-1 per output) | ``linear`` (one dense layer, Deep-Homo); shared: MN with one
     backbone for both images (Siamese); backbone / pretrained: see :mod:`stereocalib.models.backbones`;
     loss: ``baseline`` | ``cpl-u`` | ``cpl-a``; outputs: ``all`` (15) | ``paper`` (13, the cvgl protocol) |
-    ``rig`` (11, baseline loss only);
+    ``rig`` (11, baseline loss only); probes: outputs trained through a stop-gradient, so that they do not shape the
+    backbone (see :class:`~stereocalib.models.config.ModelConfig`);
     points: CPL points per sample (1 = the reference pixel; K > 1 adds K - 1 pixels from the true disparity map);
     min_disparity: px guard before dividing by a disparity; input_size: network input [W, H] px (images are
     resized, labels are scale-free so nothing else changes); lr_schedule: ``constant`` | ``onecycle`` |
@@ -75,6 +76,7 @@ class TrainConfig:
     pretrained: bool = False
     loss: str = "cpl-a"
     outputs: str = "all"
+    probes: list[str] = dataclasses.field(default_factory=list)
     points: int = 1
     min_disparity: float = 0.01
     input_size: list[int] = dataclasses.field(default_factory=lambda: [224, 112])
@@ -178,6 +180,10 @@ def _coerce(kind: str, value: Any, where: str) -> Any:
             return float(value)
         if kind == "str":
             return str(value)
+        if kind == "list[str]":
+            if isinstance(value, str):
+                raise ValueError
+            return [str(v) for v in value]
         return [int(v) for v in value]
     except (TypeError, ValueError):
         raise StereocalibError(f"{where}: expected {kind}, got {value!r}") from None
