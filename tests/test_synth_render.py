@@ -191,6 +191,9 @@ def test_varied_preset_keeps_the_rigs_and_varies_the_towns():
         st = b.style
         assert 1 <= st.floors[0] <= st.floors[1] and st.lanes in (2, 4) and min(st.lane_w + st.block) > 0
         assert all(0 <= c <= 1 for rgb in (*st.facades, st.ground) for c in rgb) and b.env.haze_m > 0
+    open_land = [build_episode("varied", 4, e).style.open_lots for e in range(20)]
+    assert TOWNS[1].open_lots == TOWNS[2].open_lots == 0 and 0 < sum(o > 0 for o in open_land) < 20
+    assert max(open_land) < 1
     assert get_preset("varied").frames_per_episode == get_preset("driving").frames_per_episode
     for episode in (0, 1, 3):
         assert (

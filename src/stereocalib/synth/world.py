@@ -51,6 +51,7 @@ class TownStyle:
     light_h: tuple[float, float]
     double_yellow: bool
     ground: tuple[float, float, float]
+    open_lots: float = 0.0  # probability that a building plot stays empty (open land: the ground, trees, the sky)
 
 
 TOWNS: dict[int, TownStyle] = {
@@ -305,6 +306,9 @@ def _frontage(
     """
     a = a0
     while a < a1 - 4.0:
+        if st.open_lots and g.random() < st.open_lots:  # no draw at all for the towns without open land
+            a += g.uniform(*st.width)
+            continue
         w = min(g.uniform(*st.width), a1 - a)
         floors = int(g.integers(st.floors[0], st.floors[1] + 1))
         fh = g.uniform(*st.floor_h)
@@ -408,7 +412,8 @@ def _environment(g: np.random.Generator) -> Environment:
 def varied_style(st: TownStyle, g: np.random.Generator, v: float) -> TownStyle:
     """A random variation of a town style (domain randomisation); ``v`` in [0, 1] scales how far it strays: range
     scales by factors up to the bounds below (log-uniform), colours mixed with random ones, lane count and centre
-    line re-drawn with probability v. v = 0 returns ``st`` itself and draws nothing."""
+    line re-drawn with probability v, and in 40 % of the towns open land (up to 95 % of the building plots left
+    empty, as on suburban and country roads). v = 0 returns ``st`` itself and draws nothing."""
     if v <= 0:
         return st
 
@@ -445,6 +450,7 @@ def varied_style(st: TownStyle, g: np.random.Generator, v: float) -> TownStyle:
         light_h=scaled(st.light_h, 0.8, 1.4),
         double_yellow=bool(g.random() < 0.5) if g.random() < v else st.double_yellow,
         ground=colour(st.ground),
+        open_lots=v * g.uniform(0.3, 0.95) if g.random() < 0.4 else 0.0,
     )
 
 
