@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -500,7 +500,8 @@ def _profiled_focal(pairs: Sequence[FramePair], intrinsics, fixed: dict[str, flo
     subset = []
     for p in pairs:
         keep = np.sort(rng.choice(len(p.first), min(PROFILE_POINTS, len(p.first)), replace=False))
-        subset.append(FramePair(p.i, p.j, p.first[keep], p.second[keep], p.keys[keep], p.rotation_deg))
+        subset.append(replace(p))
+        subset[-1].subset(keep)
     guess = _focal_guess(subset, intrinsics)
     up = int(math.log(PROFILE_RANGE[1]) / math.log1p(PROFILE_STEP))
     down = int(-math.log(PROFILE_RANGE[0]) / math.log1p(PROFILE_STEP))
