@@ -203,3 +203,19 @@ def test_varied_preset_keeps_the_rigs_and_varies_the_towns():
     left_d = render_samples("driving", 4, [13], size=SIZE)[0]
     left_v = render_samples("varied", 4, [13], size=SIZE)[0]
     assert left_d.rig == left_v.rig and not np.array_equal(left_d.left, left_v.left)
+
+
+def test_plain_preset_has_the_driving_rigs_without_clutter():
+    from stereocalib.synth.world import build_episode
+
+    for episode in range(4):
+        a, b = build_episode("driving", 4, episode), build_episode("plain", 4, episode)
+        assert b.env.haze_m >= 1e6 and b.env.clouds == 0 and b.style.parking_prob == 0
+        assert b.style.facade_styles == (1,) and b.town == a.town
+        assert (
+            sample_rig(get_preset("plain"), 4, episode, SIZE).rig
+            == sample_rig(get_preset("driving"), 4, episode, SIZE).rig
+        )
+    # No trees (the only spheres) and fewer boxes (no parked cars) in the plain streets.
+    plain, driving = build_episode("plain", 4, 0).static, build_episode("driving", 4, 0).static
+    assert len(plain.spheres) == 0 < len(driving.spheres) and len(plain.boxes) < len(driving.boxes)

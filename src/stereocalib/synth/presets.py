@@ -75,6 +75,7 @@ class Preset:
     mount_origin_height: float = 0.0
     center_turn: bool = False  # the frames are shifted along the drive so that its turn falls mid-episode
     variety: float = 0.0  # domain randomisation of the town styles and the light, 0 (none) to 1 (world.varied_style)
+    plain: bool = False  # no trees, parked cars, haze or clouds; plaster facades (world.plain_style)
 
     def config_of(self, episode: int) -> int:
         """The rig configuration an episode uses (the episode itself when configurations are not fixed)."""
@@ -152,6 +153,8 @@ PRESETS["drive"] = dataclasses.replace(
 # Domain randomisation (docs/design.md section 3.2): the driving rigs in streets and light that stray from the two
 # town styles (layouts, densities, building sizes and colours, haze, sun), for networks that must meet real towns.
 PRESETS["varied"] = dataclasses.replace(PRESETS["driving"], name="varied", variety=1.0)
+# The renderer's difficulty, for the ablation: the driving rigs and drives in uncluttered streets under clear air.
+PRESETS["plain"] = dataclasses.replace(PRESETS["driving"], name="plain", plain=True)
 
 
 def get_preset(name: str) -> Preset:

@@ -359,7 +359,7 @@ def _street_furniture(
             b.box((across + off - hi_size, a - lo_size, z0), (across + off + hi_size, a + lo_size, z1), mat, color)
 
     for side in (1, -1):
-        a = a0 + g.uniform(0, st.tree_spacing[1])
+        a = a0 + g.uniform(0, st.tree_spacing[1]) if math.isfinite(st.tree_spacing[1]) else a1  # inf: no trees
         while a < a1:
             if not blocked(a):
                 off = side * (kerb + sidewalk * g.uniform(0.45, 0.7))
@@ -469,6 +469,17 @@ def varied_environment(env: Environment, g: np.random.Generator, v: float) -> En
     )
 
 
+def plain_style(st: TownStyle) -> TownStyle:
+    """A town style stripped of clutter, for the ablation of the renderer's difficulty: no trees, no parked cars,
+    plaster facades only (road, lane lines, kerbs, buildings with windows, street lights and traffic stay)."""
+    return dataclasses.replace(st, tree_spacing=(math.inf, math.inf), parking_prob=0.0, facade_styles=(1,))
+
+
+def plain_environment(env: Environment) -> Environment:
+    """Light without haze or clouds (see :func:`plain_style`)."""
+    return dataclasses.replace(env, haze_m=1e6, clouds=0.0)
+
+
 def build_episode(preset_name: str, seed: int, episode: int) -> Episode:
     """Build episode ``episode`` of ``seed`` (cached per process; deterministic)."""
     return _build_episode(preset_name, int(seed), int(episode))
@@ -480,6 +491,7 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
     town = preset.town_of(episode)
     variety = rng(seed, episode, STREAM_VARIETY)  # its own stream: presets without variety draw the same worlds
     st = varied_style(TOWNS[town], variety, preset.variety)
+    st = plain_style(st) if preset.plain else st
     g = rng(seed, episode, STREAM_WORLD)
     lane_w = g.uniform(*st.lane_w)
     parking = 2.3 if g.random() < st.parking_prob else 0.0
@@ -575,6 +587,7 @@ def _build_episode(preset_name: str, seed: int, episode: int) -> Episode:
         x_range=(x_lo, x_hi),
     )
     env = varied_environment(_environment(g), variety, preset.variety)
+    env = plain_environment(env) if preset.plain else env
     return Episode(
         town=town, style=st, layout=layout, static=b.prims(), traffic=traffic, path=path, frame_s=frame_s, env=env
     )
