@@ -52,6 +52,20 @@ def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
     assert main(args) == 0  # a rerun skips every finished cell
     assert capsys.readouterr().err.count("done, skipping") == 3
 
+    # Another training seed on the same data: its own run folder and results, a different network.
+    reseeded = args[:]
+    reseeded[reseeded.index("--methods") + 1] = "mn-cpl-a"
+    reseeded[reseeded.index("--results") + 1] = str(tmp_path / "seed1")
+    assert main([*reseeded, "--train-seed", "1"]) == 0
+    cell = json.loads((tmp_path / "seed1" / "driving-episodes" / "mn-cpl-a" / "cell.json").read_text())
+    assert cell["seed"] == 0 and cell["train_seed"] == 1 and "--seed 1" in cell["commands"][0]
+    assert (tmp_path / "work" / "runs" / "quick" / "driving-episodes-seed1" / "mn-cpl-a" / "best.ckpt").is_file()
+    before, after = (
+        (root / "driving-episodes" / "mn-cpl-a" / "predictions.csv").read_text()
+        for root in (tmp_path / "results", tmp_path / "seed1")
+    )
+    assert before != after
+
 
 def test_frames_protocol_reuses_the_episodes_renders_and_tables_compare_them(tmp_path):
     work = tmp_path / "work"

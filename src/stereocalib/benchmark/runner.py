@@ -56,9 +56,13 @@ class BenchmarkRunner:
         seed: int = 0,
         workers: int = 1,
         log: Callable[[str], None] = print,
+        train_seed: int | None = None,
     ) -> None:
+        """``seed`` renders the datasets; ``train_seed`` (default: ``seed``) seeds the training runs, so that
+        several training seeds on the same data measure the run-to-run spread."""
         self.size, self.results, self.work, self.configs = size, Path(results), Path(work), Path(configs)
         self.seed, self.workers, self.log = seed, workers, log
+        self.train_seed = seed if train_seed is None else train_seed
 
     # --- steps ---------------------------------------------------------------------------------------
     def _run(self, cmd: list[str], logfile: Path) -> None:
@@ -122,7 +126,9 @@ class BenchmarkRunner:
         return None
 
     def train_key(self, protocol: Protocol) -> str:
-        return "-".join([protocol.preset, protocol.split, *(a.strip("-") for a in protocol.train_args)])
+        """The run folder's name: protocols that train alike share it; another training seed gets its own."""
+        seed = [f"seed{self.train_seed}"] if self.train_seed != self.seed else []
+        return "-".join([protocol.preset, protocol.split, *(a.strip("-") for a in protocol.train_args), *seed])
 
     def train(self, protocol: Protocol, method: str, data: Path) -> tuple[Path, list[str]]:
         """Train (or resume, or reuse) the method for the protocol; return the run folder and the command."""
@@ -136,7 +142,7 @@ class BenchmarkRunner:
         spec = method if config.parent.resolve() == builtin_configs().resolve() else str(config)
         cmd = _cli("train", "--config", spec, "--data", str(data), "--out", str(run),
                    "--max-epochs", str(self.size.max_epochs), "--batch-size", str(self.size.batch_size),
-                   "--split", protocol.split, "--seed", str(self.seed), *protocol.train_args)  # fmt: skip
+                   "--split", protocol.split, "--seed", str(self.train_seed), *protocol.train_args)  # fmt: skip
         if swaps_backbone(config):
             cmd += ["--backbone", self.size.backbone]
         input_size = self.size.network_input(method, protocol.preset)
@@ -190,6 +196,7 @@ class BenchmarkRunner:
             "input_size": self.size.network_input(config_method, protocol.preset) if config_method else None,
             "max_epochs": self.size.max_epochs,
             "seed": self.seed,
+            "train_seed": self.train_seed,
             "config": (self.configs / f"{config_method}.yaml").read_text(encoding="utf-8") if config_method else None,
             "commands": [" ".join(["stereocalib", *c[3:]]) for c in commands],
             "seconds": round(time.time() - t0, 1),

@@ -37,7 +37,13 @@ def register(sub) -> None:
     p.add_argument(
         "--configs", type=Path, help="folder of method configs (default: the configs shipped in the package)"
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the rendered datasets (default 0)")
+    p.add_argument(
+        "--train-seed",
+        type=int,
+        help="seed of the training runs (default: --seed); another value trains into its own run folders "
+        "(use another --results too), to measure the run-to-run spread on the same data",
+    )
     p.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
     p.set_defaults(func=run)
 
@@ -82,6 +88,7 @@ def run(args) -> int:
         args.seed,
         args.workers,
         log=lambda s: print(s, file=sys.stderr, flush=True),
+        train_seed=args.train_seed,
     )
     failures = runner.run([PROTOCOLS[p] for p in protocols], methods)
     print(f"tables: {write_tables(results)}", file=sys.stderr)
