@@ -28,7 +28,7 @@ def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
         "--protocols",
         "driving-episodes",
         "--methods",
-        "average,mn-cpl-a,geometric",
+        "average,mn-cpl-a,geometric,shipped",
         "--results",
         str(tmp_path / "results"),
         "--work",
@@ -40,17 +40,18 @@ def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
     ]
     assert main(args) == 0
     results = load_results(tmp_path / "results")
-    assert set(results["driving-episodes"]) == {"average", "mn-cpl-a", "geometric"}
+    assert set(results["driving-episodes"]) == {"average", "mn-cpl-a", "geometric", "shipped"}
     for method, metrics in results["driving-episodes"].items():
         assert metrics["method"] == method and metrics["split"] == "test" and metrics["n"] > 0
         cell = json.loads((tmp_path / "results" / "driving-episodes" / method / "cell.json").read_text())
-        first = "stereocalib evaluate --method geometric" if method == "geometric" else "stereocalib train"
+        evaluated = method in ("geometric", "shipped")  # no training: geometry, or the packaged model
+        first = f"stereocalib evaluate --method {method}" if evaluated else "stereocalib train"
         assert cell["size"] == "quick" and cell["commands"][0].startswith(first)
     tables = (tmp_path / "results" / "tables.md").read_text()
     assert "Table 1: NMAE" in tables and "| average |" in tables and "| mn-cpl-a |" in tables
     capsys.readouterr()
     assert main(args) == 0  # a rerun skips every finished cell
-    assert capsys.readouterr().err.count("done, skipping") == 3
+    assert capsys.readouterr().err.count("done, skipping") == 4
 
     # Another training seed on the same data: its own run folder and results, a different network.
     reseeded = args[:]
@@ -106,6 +107,17 @@ def test_tables_put_the_paper_beside_cvgl_results():
     text = protocol_tables(Path("/nonexistent"), "cvgl-frames", {"mn-cpl-a": metrics})
     assert "paper: mn-cpl-a" in text and "0.005" in text  # the paper's Table 1 MN-CPL-A fx
     assert "| mn-cpl-a | 0.1 | 0.5 | - |" in text  # headline: fx NMAE, HFoV within 5 deg, pitch not estimated
+
+
+def test_shipped_model_is_refused_where_it_trained_on_the_test_images(tmp_path):
+    from stereocalib.benchmark.protocols import PROTOCOLS, SIZES
+    from stereocalib.benchmark.runner import BenchmarkRunner
+    from stereocalib.errors import StereocalibError
+
+    runner = BenchmarkRunner(SIZES["quick"], tmp_path / "results", tmp_path / "work", CONFIGS, log=lambda _: None)
+    with pytest.raises(StereocalibError, match="trained on most of driving-frames"):
+        runner.cell(PROTOCOLS["driving-frames"], "shipped")
+    assert not (tmp_path / "work").exists()  # refused before rendering anything
 
 
 def test_unknown_protocol_is_one_line_error(capsys):

@@ -29,6 +29,11 @@ EVALUATION_PATH = "estimator"
 #: Geometry rows (issue: refinement from the pair itself): method -> the network giving its prior (None: the
 #: true intrinsics and baseline are given instead).
 GEOMETRY_METHODS: dict[str, str | None] = {"geometric": None, "hybrid": "sn-cpl-a"}
+#: The model that ships in the package, evaluated as a user gets it (``evaluate`` without ``--checkpoint``); no
+#: training. It was trained on the `driving-episodes` training split, so on `driving-frames` most test pairs are
+#: images it trained on: that protocol does not take it (:data:`SHIPPED_PROTOCOLS`).
+SHIPPED = "shipped"
+SHIPPED_PROTOCOLS = ("cvgl-frames", "driving-episodes", "cross-town", "synth-right")
 
 
 def swaps_backbone(config: Path) -> bool:
@@ -164,11 +169,20 @@ class BenchmarkRunner:
             if record.get("size") == self.size.name and record.get("evaluation") == EVALUATION_PATH:
                 self.log(f"[{protocol.name} / {method}] done, skipping")
                 return out
+        if method == SHIPPED and protocol.name not in SHIPPED_PROTOCOLS:
+            raise StereocalibError(
+                f"the shipped model trained on most of {protocol.name}'s test images; it runs on "
+                f"{', '.join(SHIPPED_PROTOCOLS)}"
+            )
         self.log(f"[{protocol.name} / {method}]")
         t0 = time.time()
         data = self.dataset(protocol)
         commands, config_method = [], method
-        if method in GEOMETRY_METHODS:
+        if method == SHIPPED:
+            eval_cmd = _cli("evaluate", "--method", SHIPPED, "--data", str(data), "--split", "test", "--out", str(out),
+                            *protocol.eval_args)  # fmt: skip
+            config_method = None
+        elif method in GEOMETRY_METHODS:
             # Geometry rows: `geometric` needs no network; `hybrid` refines the prior network's estimate.
             eval_cmd = _cli("evaluate", "--method", method, "--data", str(data), "--split", "test", "--out", str(out),
                             *protocol.eval_args)  # fmt: skip
@@ -192,9 +206,9 @@ class BenchmarkRunner:
             "evaluation": EVALUATION_PATH,
             "pairs": self.size.pairs,
             "image_size": self.size.size.get(protocol.preset),
-            "backbone": self.size.backbone,
+            "backbone": self.size.backbone if config_method else None,
             "input_size": self.size.network_input(config_method, protocol.preset) if config_method else None,
-            "max_epochs": self.size.max_epochs,
+            "max_epochs": self.size.max_epochs if config_method else None,
             "seed": self.seed,
             "train_seed": self.train_seed,
             "config": (self.configs / f"{config_method}.yaml").read_text(encoding="utf-8") if config_method else None,

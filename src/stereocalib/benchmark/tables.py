@@ -27,7 +27,7 @@ def _cell_line(results: Path, protocol: str, methods: dict) -> str:
     infos = [json.loads(p.read_text()) for p in infos if p.exists()]
     if not infos:
         return ""
-    i = infos[0]
+    i = next((x for x in infos if x.get("backbone")), infos[0])  # a trained row (shipped and geometric have none)
     n = next(iter(methods.values())).get("n")
     return (
         f"Data: `{protocol}` ({i['description']}); {i['pairs']} pairs generated at {i['image_size'] or 'default'}"

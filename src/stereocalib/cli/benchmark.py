@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from stereocalib.benchmark.protocols import PAPER_METHODS, PROTOCOLS, SIZES
-from stereocalib.benchmark.runner import GEOMETRY_METHODS, BenchmarkRunner
+from stereocalib.benchmark.runner import GEOMETRY_METHODS, SHIPPED, BenchmarkRunner
 from stereocalib.errors import StereocalibError
 
 
@@ -26,7 +26,8 @@ def register(sub) -> None:
     p.add_argument(
         "--methods",
         default=",".join(PAPER_METHODS),
-        help="comma-separated methods (default: the paper's nine; also geometric and hybrid)",
+        help="comma-separated methods (default: the paper's nine; also geometric, hybrid, and shipped: the packaged "
+        "model as it ships, no training)",
     )
     p.add_argument("--pairs", type=int, help="override the pairs per dataset of the run size")
     p.add_argument("--max-epochs", type=int, help="override the epochs of the run size")
@@ -75,7 +76,8 @@ def run(args) -> int:
         from stereocalib.training.config import builtin_configs
 
         args.configs = builtin_configs()
-    missing = [m for m in methods if m not in GEOMETRY_METHODS and not (args.configs / f"{m}.yaml").is_file()]
+    trained = [m for m in methods if m not in GEOMETRY_METHODS and m != SHIPPED]
+    missing = [m for m in trained if not (args.configs / f"{m}.yaml").is_file()]
     if missing:
         raise StereocalibError(f"no config for {', '.join(missing)} in {args.configs}/ ")
     base = Path("bench/quick") if args.quick else Path("bench")
