@@ -50,7 +50,11 @@ def test_quick_benchmark_runs_resumes_and_writes_tables(tmp_path, capsys):
     tables = (tmp_path / "results" / "tables.md").read_text()
     assert "Table 1: NMAE" in tables and "| average |" in tables and "| mn-cpl-a |" in tables
     capsys.readouterr()
-    assert main(args) == 0  # a rerun skips every finished cell
+    foreign = tmp_path / "results" / "ablation" / "some-cell" / "metrics.json"  # another study's folder beside them
+    foreign.parent.mkdir(parents=True)
+    foreign.write_text('{"method": "x", "n": 1}')
+    assert main(args) == 0  # a rerun skips every finished cell, and the tables leave other folders alone
+    assert "ablation" not in (tmp_path / "results" / "tables.md").read_text()
     assert capsys.readouterr().err.count("done, skipping") == 4
 
     # Another training seed on the same data: its own run folder and results, a different network.
@@ -109,14 +113,15 @@ def test_tables_put_the_paper_beside_cvgl_results():
     assert "| mn-cpl-a | 0.1 | 0.5 | - |" in text  # headline: fx NMAE, HFoV within 5 deg, pitch not estimated
 
 
-def test_shipped_model_is_refused_where_it_trained_on_the_test_images(tmp_path):
+def test_shipped_model_is_refused_where_its_test_images_or_labels_are_not_its_own(tmp_path):
     from stereocalib.benchmark.protocols import PROTOCOLS, SIZES
     from stereocalib.benchmark.runner import BenchmarkRunner
     from stereocalib.errors import StereocalibError
 
     runner = BenchmarkRunner(SIZES["quick"], tmp_path / "results", tmp_path / "work", CONFIGS, log=lambda _: None)
-    with pytest.raises(StereocalibError, match="trained on most of driving-frames"):
-        runner.cell(PROTOCOLS["driving-frames"], "shipped")
+    for protocol in ("driving-frames", "cvgl-frames"):
+        with pytest.raises(StereocalibError, match=f"{protocol}: no shipped row"):
+            runner.cell(PROTOCOLS[protocol], "shipped")
     assert not (tmp_path / "work").exists()  # refused before rendering anything
 
 

@@ -30,10 +30,11 @@ EVALUATION_PATH = "estimator"
 #: true intrinsics and baseline are given instead).
 GEOMETRY_METHODS: dict[str, str | None] = {"geometric": None, "hybrid": "sn-cpl-a"}
 #: The model that ships in the package, evaluated as a user gets it (``evaluate`` without ``--checkpoint``); no
-#: training. It was trained on the `driving-episodes` training split, so on `driving-frames` most test pairs are
-#: images it trained on: that protocol does not take it (:data:`SHIPPED_PROTOCOLS`).
+#: training. It runs on the protocols of its own label semantics whose test pairs it never trained on
+#: (:data:`SHIPPED_PROTOCOLS`): `driving-frames` tests on images of its training split, and `cvgl-frames` labels the
+#: extrinsics in CVGL semantics (right camera from left), which it does not predict.
 SHIPPED = "shipped"
-SHIPPED_PROTOCOLS = ("cvgl-frames", "driving-episodes", "cross-town", "synth-right")
+SHIPPED_PROTOCOLS = ("driving-episodes", "cross-town", "synth-right")
 
 
 def swaps_backbone(config: Path) -> bool:
@@ -171,8 +172,8 @@ class BenchmarkRunner:
                 return out
         if method == SHIPPED and protocol.name not in SHIPPED_PROTOCOLS:
             raise StereocalibError(
-                f"the shipped model trained on most of {protocol.name}'s test images; it runs on "
-                f"{', '.join(SHIPPED_PROTOCOLS)}"
+                f"{protocol.name}: no shipped row (its test images or label semantics are not the shipped model's; "
+                f"see benchmark.runner.SHIPPED); it runs on {', '.join(SHIPPED_PROTOCOLS)}"
             )
         self.log(f"[{protocol.name} / {method}]")
         t0 = time.time()

@@ -14,9 +14,12 @@ from stereocalib.evaluation.metrics import metrics_table_markdown
 
 
 def load_results(results: Path) -> dict[str, dict[str, dict]]:
-    """``{protocol: {method: metrics}}`` of every ``<results>/<protocol>/<method>/metrics.json``."""
+    """``{protocol: {method: metrics}}`` of every ``<results>/<protocol>/<method>/metrics.json`` (benchmark protocols
+    only: other studies keep their own folders beside them, e.g. ``bench/results/ablation``)."""
     out: dict[str, dict[str, dict]] = {}
     for path in sorted(Path(results).glob("*/*/metrics.json")):
+        if path.parent.parent.name not in PROTOCOLS:
+            continue
         out.setdefault(path.parent.parent.name, {})[path.parent.name] = json.loads(path.read_text())
     order = {m: i for i, m in enumerate(PAPER_METHODS)}
     return {p: dict(sorted(ms.items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0]))) for p, ms in out.items()}
