@@ -285,13 +285,16 @@ def write_table() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description="issue 17's ablation on driving-episodes (resumable)")
-    ap.add_argument("--cells", nargs="+", help="run only these cells (default: all, in the table's order)")
+    ap.add_argument(
+        "--cells", nargs="+", help="run only these cells, in this order (default: all, in the table's order)"
+    )
     ap.add_argument("--list", action="store_true", help="list the cells and their commands, run nothing")
     args = ap.parse_args()
-    chosen = [c for c in CELLS if not args.cells or c.name in args.cells]
-    unknown = set(args.cells or ()) - {c.name for c in CELLS}
+    by_name = {c.name: c for c in CELLS}
+    unknown = set(args.cells or ()) - set(by_name)
     if unknown:
-        sys.exit(f"ablation: unknown cells {', '.join(sorted(unknown))} (known: {', '.join(c.name for c in CELLS)})")
+        sys.exit(f"ablation: unknown cells {', '.join(sorted(unknown))} (known: {', '.join(by_name)})")
+    chosen = [by_name[n] for n in args.cells] if args.cells else list(CELLS)  # run in the order given
     for cell in chosen:
         if args.list:
             print(f"{cell.name}: {cell.factor}")
