@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stereocalib.atomic import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results" / "ablation"
 WORK = ROOT / "bench" / "work"
@@ -164,11 +166,11 @@ def run_cell(cell: Cell) -> None:
     run = WORK / "ablation" / cell.name
     if not (run / "done").exists():
         stereocalib_cli(train + (["--resume"] if (run / "last.ckpt").exists() else []), run.parent / f"{cell.name}.log")
-        (run / "done").write_text(time.strftime("%Y-%m-%d %H:%M:%S\n"))
+        atomic_write_text(run / "done", time.strftime("%Y-%m-%d %H:%M:%S\n"))
     stereocalib_cli(evaluate, run.parent / f"{cell.name}.log")
     commands = [" ".join(["stereocalib", *c]) for c in (train, evaluate)]
     record = {"cell": cell.name, "factor": cell.factor, "commands": commands, "seconds": round(time.time() - t0, 1)}
-    (out / "cell.json").write_text(json.dumps(record, indent=2) + "\n")
+    atomic_write_text(out / "cell.json", json.dumps(record, indent=2) + "\n")
 
 
 def real_errors(checkpoint: Path) -> dict[str, dict[str, float]]:
@@ -208,11 +210,12 @@ def _write_real(cell: Cell) -> None:
     if path.exists() or not (run / "best.ckpt").exists() or not REAL.is_dir():
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(
+    atomic_write_text(
+        path,
         json.dumps(
             {"checkpoint": str((run / "best.ckpt").relative_to(ROOT)), **real_errors(run / "best.ckpt")}, indent=1
         )
-        + "\n"
+        + "\n",
     )
 
 
@@ -278,9 +281,9 @@ def write_table() -> None:
             + " |"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
+    atomic_write_text(RESULTS / "table.md", "\n".join(lines) + "\n")
     clean = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()} for r in rows]
-    (RESULTS / "table.json").write_text(json.dumps(clean, indent=1) + "\n")
+    atomic_write_text(RESULTS / "table.json", json.dumps(clean, indent=1) + "\n")
 
 
 def main() -> None:

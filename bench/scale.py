@@ -26,6 +26,7 @@ from pathlib import Path
 
 from ablation import DATA, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
 
+from stereocalib.atomic import atomic_write_text
 from stereocalib.benchmark.protocols import SIZES
 
 RESULTS = ROOT / "bench" / "results" / "scale"
@@ -114,7 +115,9 @@ def main() -> None:
         t0 = time.time()
         print(f"[{a.cell}] training, log {(logs / a.cell).relative_to(ROOT)}.log", flush=True)
         _train(train + (["--resume"] if (run / "last.ckpt").exists() else []), run, kept, logs / f"{a.cell}.log")
-        (kept / "done").write_text(f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n")
+        atomic_write_text(
+            kept / "done", f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n"
+        )
     _restore(run, kept)
     stereocalib_cli(evaluate, logs / f"{a.cell}.log")
     record = {
@@ -123,7 +126,7 @@ def main() -> None:
         "summary": summary(out),
         "real": real_errors(run / "best.ckpt"),
     }
-    (out / "cell.json").write_text(json.dumps(record, indent=1) + "\n")
+    atomic_write_text(out / "cell.json", json.dumps(record, indent=1) + "\n")
     print(json.dumps(record["summary"], indent=1))
 
 

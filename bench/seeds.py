@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 from ablation import REAL_COLUMNS, ROOT, WORK, real_errors, summary
 
+from stereocalib.atomic import atomic_write_text
+
 RESULTS = ROOT / "bench" / "results" / "seeds"
 BENCHMARK = ROOT / "bench" / "results" / "driving-episodes"
 #: The headline rows: the shipped model (sn-cpl-a), the best SN and MN rows, Deep-Homo, and hybrid.
@@ -66,7 +68,9 @@ def cell_numbers(folder: Path, method: str, seed: int) -> dict[str, float]:
         found = real_errors(ckpt)
         if found:
             real_path.parent.mkdir(parents=True, exist_ok=True)
-            real_path.write_text(json.dumps({"checkpoint": str(ckpt.relative_to(ROOT)), **found}, indent=1) + "\n")
+            atomic_write_text(
+                real_path, json.dumps({"checkpoint": str(ckpt.relative_to(ROOT)), **found}, indent=1) + "\n"
+            )
     real = json.loads(real_path.read_text()) if real_path.exists() else {}
     fx_real = {f"real_{k}": real[k]["fx"] for k in REAL_COLUMNS if k in real}
     return summary(folder) | {"pitch_median_deg": metrics["median_ae"]["pitch"]} | fx_real  # degrees in metrics
@@ -123,8 +127,8 @@ def write_table(methods: list[str]) -> Path:
             cells.append(f"{m:.{digits}f}" + ("" if s is None else f" +- {s:.{digits}f}"))
         lines.append(f"| {r['method']} | {', '.join(map(str, r['seeds']))} | " + " | ".join(cells) + " |")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "table.md").write_text("\n".join(lines) + "\n")
-    (RESULTS / "table.json").write_text(json.dumps(rows, indent=1) + "\n")
+    atomic_write_text(RESULTS / "table.md", "\n".join(lines) + "\n")
+    atomic_write_text(RESULTS / "table.json", json.dumps(rows, indent=1) + "\n")
     return RESULTS / "table.md"
 
 
