@@ -179,15 +179,12 @@ class BenchmarkRunner:
         t0 = time.time()
         data = self.dataset(protocol)
         commands, config_method = [], method
-        if method == SHIPPED:
-            eval_cmd = _cli("evaluate", "--method", SHIPPED, "--data", str(data), "--split", "test", "--out", str(out),
-                            *protocol.eval_args)  # fmt: skip
-            config_method = None
-        elif method in GEOMETRY_METHODS:
-            # Geometry rows: `geometric` needs no network; `hybrid` refines the prior network's estimate.
+        if method == SHIPPED or method in GEOMETRY_METHODS:
+            # No training of its own: the shipped model; `geometric` needs no network; `hybrid` refines the prior
+            # network's estimate.
             eval_cmd = _cli("evaluate", "--method", method, "--data", str(data), "--split", "test", "--out", str(out),
                             *protocol.eval_args)  # fmt: skip
-            config_method = GEOMETRY_METHODS[method]
+            config_method = GEOMETRY_METHODS.get(method)
             if config_method:
                 run, train_cmd = self.train(protocol, config_method, data)
                 commands.append(train_cmd)
