@@ -98,6 +98,15 @@ CELLS = (
         input_size="224x112",
     ),
     Cell("sn-baseline-40ep", "40 epochs instead of 12", "sn-baseline", epochs=40),
+    Cell(
+        "abl-prototype",
+        "the prototype's problem and budget: `prototype` preset (plain streets, a new rig a pair, no yaw, roll or "
+        "lateral offset), 40 epochs, trained and tested there",
+        "sn-baseline",
+        epochs=40,
+        preset="prototype",
+        test="prototype",
+    ),
 )
 
 

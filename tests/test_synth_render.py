@@ -219,3 +219,13 @@ def test_plain_preset_has_the_driving_rigs_without_clutter():
     # No trees (the only spheres) and fewer boxes (no parked cars) in the plain streets.
     plain, driving = build_episode("plain", 4, 0).static, build_episode("driving", 4, 0).static
     assert len(plain.spheres) == 0 < len(driving.spheres) and len(plain.boxes) < len(driving.boxes)
+
+
+def test_prototype_preset_draws_a_level_rig_for_every_pair():
+    from stereocalib.synth.world import build_episode
+
+    preset = get_preset("prototype")
+    rigs = [sample_rig(preset, 4, episode, SIZE).rig for episode in range(6)]
+    assert all(r.yaw == 0.0 and r.roll == 0.0 and r.ty == 0.0 for r in rigs)
+    assert len({r.fx for r in rigs}) == 6 and len({r.pitch for r in rigs}) == 6  # one rig per pair
+    assert preset.frames_per_episode == 1 and build_episode("prototype", 4, 0).env.haze_m >= 1e6

@@ -155,6 +155,11 @@ PRESETS["drive"] = dataclasses.replace(
 PRESETS["varied"] = dataclasses.replace(PRESETS["driving"], name="varied", variety=1.0)
 # The renderer's difficulty, for the ablation: the driving rigs and drives in uncluttered streets under clear air.
 PRESETS["plain"] = dataclasses.replace(PRESETS["driving"], name="plain", plain=True)
+# The throwaway prototype's conditions, for the ablation's "is anything broken" cell: plain streets, a new rig for
+# every pair (one frame an episode), and no yaw, roll or lateral offset (the other ranges as `driving`).
+PRESETS["prototype"] = dataclasses.replace(
+    PRESETS["plain"], name="prototype", frames_per_episode=1, ty=(0.0, 0.0), yaw_deg=(0.0, 0.0), roll_deg=(0.0, 0.0)
+)
 
 
 def get_preset(name: str) -> Preset:
