@@ -99,6 +99,12 @@ CELLS = (
     ),
     Cell("sn-baseline-40ep", "40 epochs instead of 12", "sn-baseline", epochs=40),
     Cell(
+        "fix-pretrained-augment",
+        "remedies together: the ImageNet EfficientNet-Lite0 with photometric and zoom augmentation",
+        "fix-pretrained-augment",
+        backbone="efficientnet_lite0",
+    ),
+    Cell(
         "abl-prototype",
         "the prototype's problem and budget: `prototype` preset (plain streets, a new rig a pair, no yaw, roll or "
         "lateral offset), 40 epochs, trained and tested there",
