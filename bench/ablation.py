@@ -75,6 +75,7 @@ CELLS = (
         "abl-core-backbone",
     ),
     Cell("sn-baseline-seed1", "training seed 1 (run-to-run noise)", "sn-baseline", seed=1),
+    Cell("sn-baseline-seed2", "training seed 2 (run-to-run noise)", "sn-baseline", seed=2),
     Cell(
         "abl-varied",
         "training data: the `varied` preset (same rigs, randomised streets and light)",
@@ -86,6 +87,16 @@ CELLS = (
         "backbone: ImageNet-initialised EfficientNet-Lite0 instead of the small CNN",
         "abl-pretrained",
         backbone="efficientnet_lite0",
+    ),
+    *(
+        Cell(
+            f"abl-pretrained-seed{k}",
+            f"abl-pretrained with training seed {k} (its run-to-run noise)",
+            "abl-pretrained",
+            seed=k,
+            backbone="efficientnet_lite0",
+        )
+        for k in (1, 2)
     ),
     Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
     Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
