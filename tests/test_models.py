@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import OUTPUTS, PAPER_PARAMS, POINT
@@ -66,8 +67,6 @@ def _imagenet_top1(backbone, image: np.ndarray) -> int:
 def test_efficientnet_lite0_has_real_imagenet_weights():
     """The packaged weights classify scikit-image's cat (ImageNet 285 'Egyptian cat') and coffee (967)."""
     skdata = pytest.importorskip("skimage.data")
-    import timm
-
     from stereocalib.models.backbones import efficientnet_lite0_state
 
     backbone = build_backbone("efficientnet_lite0", 3, pretrained=True).eval()
@@ -75,11 +74,35 @@ def test_efficientnet_lite0_has_real_imagenet_weights():
     x = torch.rand(1, 3, 64, 96)
     with torch.no_grad():
         assert torch.allclose(six(torch.cat([x, x], 1)), backbone(x), atol=1e-4)
-    classifier = timm.create_model("efficientnet_lite0", pretrained=False)
-    classifier.load_state_dict(efficientnet_lite0_state())
-    backbone.net.classifier = classifier.classifier  # put the ImageNet classifier back on the features
+    state = efficientnet_lite0_state()
+    classifier = nn.Linear(1280, 1000)
+    classifier.load_state_dict({"weight": state["classifier.weight"], "bias": state["classifier.bias"]})
+    backbone = nn.Sequential(backbone, classifier)
     assert _imagenet_top1(backbone, skdata.chelsea()) == 285
     assert _imagenet_top1(backbone, skdata.coffee()) == 967
+
+
+def test_efficientnet_lite0_is_timms_network():
+    """Our EfficientNet-Lite0 has timm's parameter names and shapes and, with the same weights, its features
+    (so models trained on either load in both, and the shipped model needs no timm)."""
+    timm = pytest.importorskip("timm")
+    from stereocalib.models.efficientnet import EfficientNetLite0
+
+    reference = timm.create_model("efficientnet_lite0", pretrained=False, num_classes=0)
+    ours = EfficientNetLite0(3)
+    reference_state = reference.state_dict()
+    assert {k: v.shape for k, v in ours.state_dict().items()} == {k: v.shape for k, v in reference_state.items()}
+    generator = torch.Generator().manual_seed(0)
+    for key, value in reference_state.items():  # random weights and BN statistics, not the init's symmetries
+        if value.is_floating_point():
+            value.copy_(torch.rand(value.shape, generator=generator) * 0.5 + 0.5 if "var" in key else
+                        torch.randn(value.shape, generator=generator) * 0.2)  # fmt: skip
+    ours.load_state_dict(reference_state)
+    x = torch.randn(2, 3, 64, 128, generator=generator)
+    for mode in ("eval", "train"):
+        getattr(ours, mode)(), getattr(reference, mode)()
+        with torch.no_grad():
+            torch.testing.assert_close(ours(x), reference(x), rtol=1e-4, atol=1e-5)
 
 
 def test_missing_torchvision_weights_are_a_clear_error(tmp_path, monkeypatch):
@@ -179,3 +202,27 @@ def test_probe_outputs_train_their_heads_but_not_the_backbone(head):
     )
     with pytest.raises(StereocalibError, match="probes: expected list"):
         TrainConfig.from_dict({"arch": "sn", "loss": "baseline", "probes": "u0"})
+
+
+@pytest.mark.parametrize("backbone", ["small", "efficientnet_lite0", "homographynet"])
+def test_fold_batchnorm_keeps_the_outputs_and_the_trained_state(backbone):
+    """Folding BatchNorm into the convolutions (what the Calibrator runs) changes no output beyond float
+    rounding, leaves no BatchNorm behind, and leaves the original network (whose state ships) as it was."""
+    from stereocalib.models.backbones import fold_batchnorm
+
+    torch.manual_seed(0)
+    model = CalibrationNet("sn", backbone)
+    with torch.no_grad():  # non-trivial BatchNorm statistics and affine parameters
+        for m in model.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.5, 0.5), m.running_var.uniform_(0.5, 2.0)
+                m.weight.uniform_(0.5, 1.5), m.bias.uniform_(-0.2, 0.2)
+    model.eval()
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    folded = fold_batchnorm(model)
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in folded.modules())
+    assert any(isinstance(m, nn.BatchNorm2d) for m in model.modules())
+    left, right = torch.rand(2, 3, 64, 128), torch.rand(2, 3, 64, 128)
+    with torch.no_grad():
+        torch.testing.assert_close(folded(left, right), model(left, right), rtol=1e-4, atol=1e-4)
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in state.items())

@@ -42,6 +42,7 @@ from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
 from stereocalib.inference.known import check_known
 from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
+from stereocalib.models.backbones import fold_batchnorm
 from stereocalib.models.config import ModelConfig, build, load_network
 
 #: Where the shipped model lives inside the package.
@@ -245,6 +246,9 @@ class Calibrator:
         info: dict[str, Any] | None = None,
     ) -> None:
         self.model = model.eval()
+        # What runs: a copy with BatchNorm folded into the convolutions, in channels-last memory (about 1.5x
+        # faster on CPU, same outputs to float rounding); ``model`` keeps the trained state that ships.
+        self.inference_model = fold_batchnorm(self.model).to(memory_format=torch.channels_last)
         self.config = config
         self.input_size = config.input_size
         self.names = tuple(n for n in REPORTED if n in model.names)
@@ -284,6 +288,7 @@ class Calibrator:
             if self.device.type == "cuda" and not torch.cuda.is_available():
                 raise StereocalibError(f"device {device!r}: no CUDA GPU is visible here; use device='cpu'")
             self.model.to(self.device)
+            self.inference_model.to(self.device)
         except (RuntimeError, ValueError) as e:
             raise StereocalibError(f"device {device!r}: {' '.join(str(e).split())}") from None
         return self
@@ -348,7 +353,7 @@ class Calibrator:
         B = left.shape[0]
         if self.tta:
             left, right = torch.cat([left, right.flip(-1)]), torch.cat([right, left.flip(-1)])
-        z = self.model(left.to(self.device), right.to(self.device)).cpu()
+        z = self.inference_model(left.to(self.device), right.to(self.device)).cpu()
         at_net = torch.tensor([self.input_size], dtype=z.dtype).expand(len(z), 2)
         real = self.model.codec.decode(z, at_net).double().numpy()
         values, mirror = np.empty((B, len(self.names))), np.zeros((B, len(self.names)))
