@@ -3,12 +3,14 @@
 Run: ``python bench/seeds.py [--seeds 1 2] [--methods ...] [--table-only]`` (resumable: it is the benchmark runner,
 so a finished cell is skipped and a stopped training resumes from its ``last.ckpt``).
 
-Seed 0 is the benchmark's own cell (``bench/results/driving-episodes/<method>/``; its ``sn-cpl-a`` is the shipped
-model). Seeds 1 and 2 retrain the same method on the same data (``stereocalib benchmark --protocols
-driving-episodes --train-seed K --results bench/results/seeds/seed<K>``: the dataset seed stays 0, so the data and
-the 50 unseen test rigs are the same; only the initialisation and the batch order change). ``hybrid`` refines the
-same seed's ``sn-cpl-a``. The table ``bench/results/seeds/table.md`` gives mean +- std (sample std, ddof 1) over the
-seeds present, and the seeds it used.
+Rows trained here (:data:`METHODS`): seed 0 is the benchmark's own cell (``bench/results/driving-episodes/<method>/``);
+seeds 1 and 2 retrain the same method on the same data (``stereocalib benchmark --protocols driving-episodes
+--train-seed K --results bench/results/seeds/seed<K>``: the dataset seed stays 0, so the data and the 50 unseen test
+rigs are the same; only the initialisation and the batch order change). ``hybrid`` refines the same seed's
+``sn-cpl-a``. Rows whose seeds the ablation trains (:data:`FROM_ABLATION`: the shipped model's recipe and the best
+SN row, ``bench/ablation.py`` cells ``<cell>`` and ``<cell>-seed<K>`` on the same data and test rigs) are read from
+``bench/results/ablation/``. The table ``bench/results/seeds/table.md`` gives mean +- std (sample std, ddof 1) over
+the seeds present, and the seeds it used.
 """
 
 from __future__ import annotations
@@ -21,13 +23,17 @@ from pathlib import Path
 
 import numpy as np
 from ablation import REAL_COLUMNS, ROOT, WORK, real_errors, summary
+from ablation import RESULTS as ABLATION
 
 from stereocalib.atomic import atomic_write_text
 
 RESULTS = ROOT / "bench" / "results" / "seeds"
 BENCHMARK = ROOT / "bench" / "results" / "driving-episodes"
-#: The headline rows: the shipped model (sn-cpl-a), the best SN and MN rows, Deep-Homo, and hybrid.
-METHODS = ("sn-cpl-a", "sn-baseline", "mn-cpl-a", "deep-homo", "hybrid")
+#: Headline rows trained here: the paper's CPL-A SN (shipped until the pretrained backbone), the best MN row,
+#: Deep-Homo, and hybrid (sn-cpl-a refined by geometry).
+METHODS = ("sn-cpl-a", "mn-cpl-a", "deep-homo", "hybrid")
+#: Headline rows whose seeds are ablation cells: row name -> ablation cell (seed K > 0: ``<cell>-seed<K>``).
+FROM_ABLATION = {"shipped (abl-pretrained)": "abl-pretrained", "sn-baseline (ablation reference)": "sn-baseline"}
 #: Table columns: key of :func:`summary` (or of the metrics' medians) -> header and digits.
 COLUMNS = {
     "fx_nmae": ("fx NMAE", 3),
@@ -42,18 +48,16 @@ COLUMNS = {
 
 
 def cell_folder(method: str, seed: int) -> Path:
+    if method in FROM_ABLATION:
+        return ABLATION / (FROM_ABLATION[method] + ("" if seed == 0 else f"-seed{seed}"))
     return BENCHMARK / method if seed == 0 else RESULTS / f"seed{seed}" / "driving-episodes" / method
 
 
 def checkpoint(method: str, seed: int) -> Path | None:
-    """The trained network of a (method, seed) cell: the shipped model for sn-cpl-a seed 0, else the benchmark's
-    run folder (absent on a machine that did not train it); None for hybrid (its network is sn-cpl-a's)."""
-    from stereocalib.inference.calibrator import SHIPPED_DIR
-
+    """The trained network of a (method, seed) cell: the benchmark's run folder (absent on a machine that did not
+    train it); None for hybrid (its network is sn-cpl-a's)."""
     if method == "hybrid":
         return None
-    if (method, seed) == ("sn-cpl-a", 0):
-        return SHIPPED_DIR
     key = "driving-episodes" + ("" if seed == 0 else f"-seed{seed}")
     path = WORK / "runs" / "full" / key / method / "best.ckpt"
     return path if path.is_file() else None
@@ -62,7 +66,10 @@ def checkpoint(method: str, seed: int) -> Path | None:
 def cell_numbers(folder: Path, method: str, seed: int) -> dict[str, float]:
     """The table's numbers of one cell; the real-set fx errors are computed once into ``real.json`` beside it."""
     metrics = json.loads((folder / "metrics.json").read_text())
-    real_path = RESULTS / f"seed{seed}" / "driving-episodes" / method / "real.json"  # seed0: only this file
+    if method in FROM_ABLATION:  # the ablation writes each cell's real.json itself
+        real_path = folder / "real.json"
+    else:
+        real_path = RESULTS / f"seed{seed}" / "driving-episodes" / method / "real.json"  # seed0: only this file
     ckpt = checkpoint(method, seed)
     if not real_path.exists() and ckpt is not None:
         found = real_errors(ckpt)
@@ -89,7 +96,7 @@ def run_seed(seed: int, methods: list[str]) -> None:
 
 def write_table(methods: list[str]) -> Path:
     rows = []
-    for method in methods:
+    for method in [*FROM_ABLATION, *methods]:
         found = {
             s: cell_numbers(cell_folder(method, s), method, s)
             for s in range(10)
@@ -110,8 +117,10 @@ def write_table(methods: list[str]) -> Path:
         "# Seed variance on `driving-episodes` (issue 17)\n",
         "Generated by `python bench/seeds.py`. Each row: the same method trained on the same data (dataset seed 0, "
         "600 test pairs of 50 rigs never seen in training) with the training seeds listed; mean +- sample std over "
-        "them. Seed 0 is the benchmark's cell; `sn-cpl-a` seed 0 is the shipped model; `hybrid` refines the same "
-        "seed's `sn-cpl-a`. Run size `full` (backbone `small`, input 128x64, batch 32, 12 epochs). Real columns: "
+        "them. Seed 0 is the benchmark's cell; `hybrid` refines the same seed's `sn-cpl-a`. The first two rows are "
+        "`bench/ablation.py` cells (the same data and test rigs): the shipped model's "
+        "recipe (its seed 0 is the shipped network) and the ablation's `sn-baseline` reference. Run size `full` "
+        "(input 128x64, batch 32, 12 epochs; backbone `small`, EfficientNet-Lite0 for the shipped row). Real columns: "
         "median |fx error| of the network alone on each real set (`bench/ablation.py`'s sets), over the seeds "
         "whose network this machine holds (`<seed>/.../real.json`).\n",
         "| method | seeds | " + " | ".join(h for h, _ in COLUMNS.values()) + " |",

@@ -154,12 +154,19 @@ def main() -> int:
         + ["--out", str(data), "--workers", "1", "--quiet"],
         check=True,
     )
-    from stereocalib.inference.calibrator import Calibrator
+    from stereocalib.inference.calibrator import META, SHIPPED_DIR, Calibrator
 
     calibrator = Calibrator.load()
+    # The prior's identity: results of another shipped model are not resumed but redone.
+    model = json.loads((SHIPPED_DIR / META).read_text())["weights"]["sha256"]
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / "sequences.jsonl"
-    done = {json.loads(line)["name"] for line in log.read_text().splitlines()} if log.exists() else set()
+    logged = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+    if any(r.get("model") != model for r in logged):
+        print(f"{log}: results of another model; starting over", flush=True)
+        log.unlink()
+        logged = []
+    done = {r["name"] for r in logged}
 
     jobs = []
     for e in range(args.drives):
@@ -181,7 +188,7 @@ def main() -> int:
             truth = kitti_truth(folder)
         pairs = [(n, str(a), str(b)) for n, a, b in pairs]
         out, seconds = run_sequence(calibrator, pairs, {"baseline": truth.baseline})
-        r = row(name, kind, truth, out, seconds)
+        r = row(name, kind, truth, out, seconds) | {"model": model}
         with log.open("a") as f:
             f.write(json.dumps(r) + "\n")
         print(f"{name}: fx {r['fx']['estimate']:.1f} (truth {r['fx']['truth']:.1f}), {seconds:.0f} s", flush=True)
