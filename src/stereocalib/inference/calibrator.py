@@ -247,7 +247,8 @@ class Calibrator:
     ) -> None:
         self.model = model.eval()
         # What runs: a copy with BatchNorm folded into the convolutions, in channels-last memory (about 1.5x
-        # faster on CPU, same outputs to float rounding); ``model`` keeps the trained state that ships.
+        # faster on CPU, same outputs to float rounding); ``model`` keeps the trained state that ships. The copy
+        # is made here: changing ``model``'s weights afterwards does not reach it.
         self.inference_model = fold_batchnorm(self.model).to(memory_format=torch.channels_last)
         self.config = config
         self.input_size = config.input_size
