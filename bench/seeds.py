@@ -67,10 +67,10 @@ def cell_numbers(folder: Path, method: str, seed: int) -> dict[str, float]:
     """The table's numbers of one cell; the real-set fx errors are computed once into ``real.json`` beside it."""
     metrics = json.loads((folder / "metrics.json").read_text())
     if method in FROM_ABLATION:  # the ablation writes each cell's real.json itself
-        real_path = folder / "real.json"
+        real_path, ckpt = folder / "real.json", None
     else:
         real_path = RESULTS / f"seed{seed}" / "driving-episodes" / method / "real.json"  # seed0: only this file
-    ckpt = checkpoint(method, seed)
+        ckpt = checkpoint(method, seed)
     if not real_path.exists() and ckpt is not None:
         found = real_errors(ckpt)
         if found:
