@@ -8,8 +8,10 @@ Every step resumes where a stop left it, also on a fresh machine:
    same files. With seed 0 its first 6,000 pairs are the benchmark's ``driving-episodes`` dataset and a rig's split
    depends only on its own index, so the benchmark's 50 test rigs are test rigs here too and never trained on.
 2. Training into ``bench/work/scale/<cell>``. Whenever the trainer writes a new ``last.ckpt``, this script copies
-   the run's checkpoints, config and CSV logs to ``bench/results/scale/<cell>/run/`` (tracked: commit it), and a
-   run folder without ``last.ckpt`` is restored from there before ``--resume``.
+   the run's checkpoints, config and CSV logs to ``bench/results/scale/<cell>/run/`` (tracked), and a run folder
+   without checkpoints is restored from there before ``--resume``. Commit that folder once a session, before it
+   stops, not every epoch: each committed ``last.ckpt`` (weights and Adam state, 70 MB for EfficientNet-Lite0)
+   stays in the history. A finished run keeps only ``best.ckpt``, without optimizer state.
 3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
    and on the real sets, into ``bench/results/scale/<cell>/``.
 """
@@ -24,23 +26,35 @@ import threading
 import time
 from pathlib import Path
 
+import torch
 from ablation import DATA, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
 
-from stereocalib.atomic import atomic_write_text
+from stereocalib.atomic import atomic_open, atomic_write_text
 from stereocalib.benchmark.protocols import SIZES
+from stereocalib.models.config import read_checkpoint
 
 RESULTS = ROOT / "bench" / "results" / "scale"
 #: What is kept of a run folder between sessions (paths relative to the run).
 KEPT = ("config.yaml", "best.ckpt", "last.ckpt")
+#: Lightning checkpoint entries that only resuming needs, left out of the kept best.ckpt.
+TRAINING_STATE = ("optimizer_states", "lr_schedulers")
 
 
 def _keep(run: Path, kept: Path) -> None:
-    """Copy the run's checkpoints, config and CSV logs to ``kept`` (each file atomically)."""
+    """Copy the run's checkpoints, config and CSV logs to ``kept`` (each file atomically). best.ckpt is kept
+    without its optimizer state (a third of its size for Adam): only last.ckpt is resumed from."""
     files = [run / name for name in KEPT] + sorted(run.glob("logs/version_*/metrics.csv"))
     for src in files:
         if src.is_file():
             dst = kept / src.relative_to(run)
             dst.parent.mkdir(parents=True, exist_ok=True)
+            if src.name == "best.ckpt":
+                ckpt = read_checkpoint(src)
+                for key in TRAINING_STATE:
+                    ckpt.pop(key, None)
+                with atomic_open(dst, "wb") as fh:
+                    torch.save(ckpt, fh)
+                continue
             tmp = dst.with_name(dst.name + ".tmp")
             shutil.copyfile(src, tmp)
             tmp.replace(dst)
@@ -48,7 +62,7 @@ def _keep(run: Path, kept: Path) -> None:
 
 def _restore(run: Path, kept: Path) -> None:
     """Put the kept files back into a run folder that lost them (a fresh machine)."""
-    if (run / "last.ckpt").exists() or not (kept / "last.ckpt").exists():
+    if (run / "best.ckpt").exists() or not (kept / "best.ckpt").exists():
         return
     shutil.copytree(kept, run, dirs_exist_ok=True)
     print(f"restored {run.relative_to(ROOT)} from {kept.relative_to(ROOT)}", flush=True)
@@ -85,6 +99,7 @@ def main() -> None:
     ap.add_argument("--preset", default="driving", help="training data preset (driving or varied)")
     ap.add_argument("--pairs", type=int, default=30000, help="training dataset size (all splits together)")
     ap.add_argument("--epochs", type=int, default=40)
+    ap.add_argument("--patience", type=int, help="early-stopping patience in epochs (default: --epochs, run them all)")
     ap.add_argument("--backbone", default="small")
     ap.add_argument("--input-size", default="128x64")
     ap.add_argument("--batch-size", type=int, default=32)
@@ -105,7 +120,8 @@ def main() -> None:
     run, out = WORK / "scale" / a.cell, RESULTS / a.cell
     kept = out / "run"
     train = ["train", "--config", a.config, "--data", str(data.relative_to(ROOT)), "--out", str(run.relative_to(ROOT)),
-             "--max-epochs", str(a.epochs), "--batch-size", str(a.batch_size), "--split", "episodes", "--seed", "0",
+             "--max-epochs", str(a.epochs), "--patience", str(a.patience or a.epochs),
+             "--batch-size", str(a.batch_size), "--split", "episodes", "--seed", "0",
              "--backbone", a.backbone, "--input-size", a.input_size, "--quiet", *a.train_args.split()]  # fmt: skip
     evaluate = ["evaluate", "--checkpoint", str((run / "best.ckpt").relative_to(ROOT)), "--data",
                 str(DATA.relative_to(ROOT)), "--split", "test", "--out", str(out.relative_to(ROOT))]  # fmt: skip
@@ -118,6 +134,7 @@ def main() -> None:
         atomic_write_text(
             kept / "done", f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n"
         )
+        (kept / "last.ckpt").unlink(missing_ok=True)  # nothing resumes a finished run
     _restore(run, kept)
     stereocalib_cli(evaluate, logs / f"{a.cell}.log")
     record = {

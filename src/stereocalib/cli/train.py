@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="run folder to create (or resume with --resume)")
     p.add_argument("--backbone", help="override the config's backbone")
     p.add_argument("--max-epochs", type=int, help="override max_epochs")
+    p.add_argument(
+        "--patience", type=int, help="override patience: epochs without a better validation error before stopping"
+    )
     p.add_argument("--batch-size", type=int, help="override batch_size (per device)")
     p.add_argument("--lr", type=float, help="override lr")
     p.add_argument("--input-size", help="override input_size: network input WxH in px, e.g. 224x112")
@@ -89,6 +92,7 @@ def run(args) -> int:
         input_size=input_size,
         backbone=args.backbone,
         max_epochs=args.max_epochs,
+        patience=args.patience,
         batch_size=args.batch_size,
         lr=args.lr,
         seed=args.seed,
