@@ -146,6 +146,7 @@ CASES = {
     "train-input-size": ("train --config sn-cpl-a --input-size 8x8 --data {data} --out {root}/t", "input_size"),
     "train-towns": ("train --config sn-cpl-a --towns one --data {data} --out {root}/t", "--towns"),
     "train-epochs": ("train --config sn-cpl-a --max-epochs 0 --data {data} --out {root}/t", "max_epochs"),
+    "train-patience": ("train --config sn-cpl-a --patience -1 --data {data} --out {root}/t", "patience"),
     "train-split": ("train --config sn-cpl-a --split episodes --data {data} --out {root}/t", "frames"),
     # evaluate
     "evaluate-limit": ("evaluate --data {data} --split all --limit -1 --out {root}/e", "--limit"),
