@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         loading = timed(lambda: read_pair(args.left, args.right), args.repeats)
     l_net, r_net = calibrator.network_input(left)[None], calibrator.network_input(right)[None]
     pair_and_mirror = (torch.cat([l_net, r_net.flip(-1)]), torch.cat([r_net, l_net.flip(-1)]))
-    model = calibrator.inference_model  # what predict runs (BatchNorm folded)
+    model = calibrator.inference_model  # what predict runs (BatchNorm folded, heads stacked)
     with torch.no_grad():
         rows = {
             "read_pair (2 PNG decodes)": loading,

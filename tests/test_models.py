@@ -204,14 +204,17 @@ def test_probe_outputs_train_their_heads_but_not_the_backbone(head):
         TrainConfig.from_dict({"arch": "sn", "loss": "baseline", "probes": "u0"})
 
 
-@pytest.mark.parametrize("backbone", ["small", "efficientnet_lite0", "homographynet"])
-def test_fold_batchnorm_keeps_the_outputs_and_the_trained_state(backbone):
-    """Folding BatchNorm into the convolutions (what the Calibrator runs) changes no output beyond float
-    rounding, leaves no BatchNorm behind, and leaves the original network (whose state ships) as it was."""
-    from stereocalib.models.backbones import fold_batchnorm
+@pytest.mark.parametrize(
+    "backbone, head", [("small", "mlp"), ("efficientnet_lite0", "mlp"), ("homographynet", "mlp"), ("small", "linear")]
+)
+def test_inference_copy_keeps_the_outputs_and_the_trained_state(backbone, head):
+    """The inference copy (what the Calibrator runs: BatchNorm folded into the convolutions, heads stacked)
+    changes no output beyond float rounding, leaves no BatchNorm behind, and leaves the original network (whose
+    state ships) as it was."""
+    from stereocalib.models.networks import StackedHeads, inference_copy
 
     torch.manual_seed(0)
-    model = CalibrationNet("sn", backbone)
+    model = CalibrationNet("sn", backbone, head=head)
     with torch.no_grad():  # non-trivial BatchNorm statistics and affine parameters
         for m in model.modules():
             if isinstance(m, nn.BatchNorm2d):
@@ -219,10 +222,12 @@ def test_fold_batchnorm_keeps_the_outputs_and_the_trained_state(backbone):
                 m.weight.uniform_(0.5, 1.5), m.bias.uniform_(-0.2, 0.2)
     model.eval()
     state = {k: v.clone() for k, v in model.state_dict().items()}
-    folded = fold_batchnorm(model)
-    assert not any(isinstance(m, nn.BatchNorm2d) for m in folded.modules())
+    fast = inference_copy(model)
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fast.modules())
     assert any(isinstance(m, nn.BatchNorm2d) for m in model.modules())
-    left, right = torch.rand(2, 3, 64, 128), torch.rand(2, 3, 64, 128)
-    with torch.no_grad():
-        torch.testing.assert_close(folded(left, right), model(left, right), rtol=1e-4, atol=1e-4)
+    assert isinstance(fast.heads, StackedHeads) == (head == "mlp")
+    for batch in (1, 3):
+        left, right = torch.rand(batch, 3, 64, 128), torch.rand(batch, 3, 64, 128)
+        with torch.no_grad():
+            torch.testing.assert_close(fast(left, right), model(left, right), rtol=1e-4, atol=1e-4)
     assert all(torch.equal(v, model.state_dict()[k]) for k, v in state.items())

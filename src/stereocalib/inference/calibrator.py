@@ -42,8 +42,8 @@ from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
 from stereocalib.inference.known import check_known
 from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
-from stereocalib.models.backbones import fold_batchnorm
 from stereocalib.models.config import ModelConfig, build, load_network
+from stereocalib.models.networks import inference_copy
 
 #: Where the shipped model lives inside the package.
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "weights"
@@ -246,10 +246,9 @@ class Calibrator:
         info: dict[str, Any] | None = None,
     ) -> None:
         self.model = model.eval()
-        # What runs: a copy with BatchNorm folded into the convolutions, in channels-last memory (about 1.5x
-        # faster on CPU, same outputs to float rounding); ``model`` keeps the trained state that ships. The copy
-        # is made here: changing ``model``'s weights afterwards does not reach it.
-        self.inference_model = fold_batchnorm(self.model).to(memory_format=torch.channels_last)
+        # What runs: an inference copy (models.networks.inference_copy); ``model`` keeps the trained state that
+        # ships. The copy is made here: changing ``model``'s weights afterwards does not reach it.
+        self.inference_model = inference_copy(self.model)
         self.config = config
         self.input_size = config.input_size
         self.names = tuple(n for n in REPORTED if n in model.names)

@@ -18,7 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from stereocalib.core.params import OUTPUTS, POINT
-from stereocalib.models.backbones import build_backbone
+from stereocalib.models.backbones import build_backbone, fold_batchnorm
 from stereocalib.models.losses import CalibrationLoss
 from stereocalib.models.targets import TargetCodec
 
@@ -39,6 +39,28 @@ class Head(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return self.mlp(x).squeeze(-1)
+
+
+class StackedHeads(nn.Module):
+    """The per-output :class:`Head` s evaluated together, for inference: one matrix product for all first layers
+    and batched products for the others (3 operations instead of 3 per output; same outputs to float rounding).
+    A copy of the heads' weights at construction: features (B, F) -> outputs (B, n)."""
+
+    def __init__(self, heads: Sequence[Head]) -> None:
+        super().__init__()
+        first, second, third = ([h.mlp[i] for h in heads] for i in (0, 2, 4))
+        with torch.no_grad():
+            self.register_buffer("w1", torch.cat([d.weight for d in first]))  # (n * 120, F)
+            self.register_buffer("b1", torch.cat([d.bias for d in first]))
+            for k, dense in ((2, second), (3, third)):
+                self.register_buffer(f"w{k}", torch.stack([d.weight.T for d in dense]))  # (n, in, out)
+                self.register_buffer(f"b{k}", torch.stack([d.bias for d in dense])[:, None])  # (n, 1, out)
+
+    def forward(self, x: Tensor) -> Tensor:
+        n = self.w2.shape[0]
+        h = torch.relu(nn.functional.linear(x, self.w1, self.b1)).view(x.shape[0], n, -1).transpose(0, 1)
+        h = torch.relu(torch.baddbmm(self.b2, h, self.w2))
+        return torch.baddbmm(self.b3, h, self.w3).squeeze(-1).T
 
 
 class CalibrationNet(nn.Module):
@@ -117,6 +139,8 @@ class CalibrationNet(nn.Module):
         if self.arch == "average":
             return self.constant.to(left.dtype).expand(left.shape[0], -1)
         f = self.features(left, right)
+        if isinstance(self.heads, StackedHeads):
+            return self.heads(f)
         probed = f.detach() if any(self.probes) else f
         if len(self.heads) == 1 and isinstance(self.heads[0], nn.Linear):
             z = self.heads[0](f)
@@ -156,3 +180,14 @@ class CalibrationNet(nn.Module):
         z_true = self.codec.encode(batch["target"].to(z_pred.dtype), size)
         pred = self.codec.decode(z_pred, size)
         return self.criterion(z_pred, z_true, pred, batch, self.point_scale())
+
+
+def inference_copy(model: CalibrationNet) -> CalibrationNet:
+    """What prediction runs: a copy of ``model`` in eval mode with BatchNorm folded into the convolutions
+    (:func:`~stereocalib.models.backbones.fold_batchnorm`), the per-output heads stacked (:class:`StackedHeads`)
+    and channels-last memory. Same outputs to float rounding, about 1.5x faster on the CPU; ``model`` (whose state
+    dict ships) is left unchanged, and later changes to its weights do not reach the copy."""
+    copy = fold_batchnorm(model)
+    if len(copy.heads) and all(isinstance(h, Head) for h in copy.heads):
+        copy.heads = StackedHeads(list(copy.heads))
+    return copy.to(memory_format=torch.channels_last)
