@@ -13,7 +13,8 @@ Every step resumes where a stop left it, also on a fresh machine:
    stops, not every epoch: each committed ``last.ckpt`` (weights and Adam state, 70 MB for EfficientNet-Lite0)
    stays in the history. A finished run keeps only ``best.ckpt``, without optimizer state.
 3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
-   and on the real sets, into ``bench/results/scale/<cell>/``.
+   and on the real sets, into ``bench/results/scale/<cell>/``. The real sets are also measured after every epoch
+   (``run/real_by_epoch.json``; never trained on, and not used to pick the checkpoint).
 """
 
 from __future__ import annotations
@@ -68,6 +69,19 @@ def _restore(run: Path, kept: Path) -> None:
     print(f"restored {run.relative_to(ROOT)} from {kept.relative_to(ROOT)}", flush=True)
 
 
+def _record_real(run: Path, kept: Path) -> None:
+    """Add the real-set errors of ``last.ckpt``'s network (one row per finished epoch) to kept/real_by_epoch.json:
+    how the real-image error moves while the synthetic error falls."""
+    path = kept / "real_by_epoch.json"
+    rows = json.loads(path.read_text()) if path.exists() else []
+    epochs = int(read_checkpoint(run / "last.ckpt")["epoch"]) + 1
+    if any(row["epochs"] == epochs for row in rows):
+        return
+    errors = real_errors(run / "last.ckpt")
+    if errors:
+        atomic_write_text(path, json.dumps([*rows, {"epochs": epochs, **errors}], indent=1) + "\n")
+
+
 def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
     """Run ``stereocalib train`` while a watcher keeps every new last.ckpt."""
     stop = threading.Event()
@@ -80,6 +94,8 @@ def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
             if stamp != seen:
                 time.sleep(2)  # the trainer writes best.ckpt beside it
                 _keep(run, kept)
+                if stamp is not None:
+                    _record_real(run, kept)
                 seen = stamp
 
     watcher = threading.Thread(target=watch, daemon=True)
