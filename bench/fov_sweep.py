@@ -94,6 +94,18 @@ def sweep(calibrator: Calibrator, pairs) -> dict:
     return {"pairs": len(pairs), "slope": slope, "hfov_error_median_deg": float(np.median(hfov_err)), "rows": rows}
 
 
+def sweep_sets(calibrator: Calibrator, real: Path) -> dict[str, dict]:
+    """:func:`sweep` on the synthetic reference (when generated here) and on every real set in ``real``."""
+    sets = {}
+    synthetic = synthetic_pairs(SYNTHETIC)
+    if synthetic:
+        sets["synthetic"] = sweep(calibrator, synthetic)
+    for s in real_sets(real):
+        pairs = [(name, _rgb(left), _rgb(right), s["truth"]) for name, left, right in s["pairs"]]
+        sets[s["name"]] = sweep(calibrator, pairs)
+    return sets
+
+
 def plot(results: dict, path: Path) -> None:
     import io
 
@@ -134,13 +146,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     calibrator = Calibrator.load(args.model)
     t0 = time.time()
-    sets = {}
-    synthetic = synthetic_pairs(SYNTHETIC)
-    if synthetic:
-        sets["synthetic"] = sweep(calibrator, synthetic)
-    for s in real_sets(args.real):
-        pairs = [(name, _rgb(left), _rgb(right), s["truth"]) for name, left, right in s["pairs"]]
-        sets[s["name"]] = sweep(calibrator, pairs)
+    sets = sweep_sets(calibrator, args.real)
     results = {
         "command": "python bench/fov_sweep.py" + (f" --model {args.model} --name {args.name}" if args.model else ""),
         "model": args.model or "shipped",

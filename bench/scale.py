@@ -28,10 +28,12 @@ import time
 from pathlib import Path
 
 import torch
-from ablation import DATA, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
+from ablation import DATA, REAL, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
+from fov_sweep import sweep_sets
 
 from stereocalib.atomic import atomic_open, atomic_write_text
 from stereocalib.benchmark.protocols import SIZES
+from stereocalib.inference.calibrator import Calibrator
 from stereocalib.models.config import read_checkpoint
 
 RESULTS = ROOT / "bench" / "results" / "scale"
@@ -71,7 +73,8 @@ def _restore(run: Path, kept: Path) -> None:
 
 def _record_real(run: Path, kept: Path) -> None:
     """Add the real-set errors of ``last.ckpt``'s network (one row per finished epoch) to kept/real_by_epoch.json:
-    how the real-image error moves while the synthetic error falls."""
+    how the real-image error moves while the synthetic error falls, with the zoom sweep's slopes
+    (``bench/fov_sweep.py``: does the network read the field of view of real images)."""
     path = kept / "real_by_epoch.json"
     rows = json.loads(path.read_text()) if path.exists() else []
     epochs = int(read_checkpoint(run / "last.ckpt")["epoch"]) + 1
@@ -79,7 +82,10 @@ def _record_real(run: Path, kept: Path) -> None:
         return
     errors = real_errors(run / "last.ckpt")
     if errors:
-        atomic_write_text(path, json.dumps([*rows, {"epochs": epochs, **errors}], indent=1) + "\n")
+        sweep = sweep_sets(Calibrator.load(run / "last.ckpt"), REAL)
+        slopes = {name: {k: s[k] for k in ("slope", "hfov_error_median_deg")} for name, s in sweep.items()}
+        row = {"epochs": epochs, **errors, "fov_sweep": slopes}
+        atomic_write_text(path, json.dumps([*rows, row], indent=1) + "\n")
 
 
 def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
