@@ -6,7 +6,8 @@ network is unchanged. Where the HFoV still follows the truth (correlation of pre
 the removed evidence was not what it used; where the correlation collapses, it was. Manipulations: Gaussian blur
 (sigma 1.5 and 4 px at 224x112: fine texture, then everything but coarse layout), grayscale, the upper or lower half
 replaced by its mean colour (the road and the ground against the facades and the sky), the left image as both
-views (no disparity), the right image of another test pair (disparity that does not fit).
+views (no disparity), the right image of another test pair (disparity that does not fit). The same manipulations on
+the real sets (``../shared/data/real`` and the Middlebury motorcycle) show which evidence moves the real answer.
 
 Usage: python bench/fov_cues.py [--model CKPT_OR_FOLDER] [--name NAME] [--pairs N]
 Writes bench/results/fov_cues/<name>.json and .md.
@@ -18,10 +19,13 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 from ablation import DATA, ROOT, ensure_data
+from fov_sweep import rgb
+from real_data import real_sets
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.datasets.sample import as_uint8
@@ -63,8 +67,39 @@ CUES = {
 }
 
 
-def hfov_deg(fx: float, width: float) -> float:
-    return math.degrees(2.0 * math.atan(width / (2.0 * fx)))
+def window_hfov_deg(calibrator: Calibrator, fx: float, image: np.ndarray) -> float:
+    """HFoV (deg) of the network's centred window of ``image`` for ``fx`` (px)."""
+    w = calibrator.crop_box((image.shape[1], image.shape[0]))[2]
+    return math.degrees(2.0 * math.atan(w / (2.0 * fx)))
+
+
+def cue_table(calibrator: Calibrator, pairs: list[tuple[np.ndarray, np.ndarray, float]]) -> dict[str, dict]:
+    """Per manipulation: the correlation of predicted and true window HFoV over ``pairs`` (left, right, true fx),
+    the median |HFoV error| (deg), the spread of the predictions (deg), the median predicted HFoV and |fx error|."""
+    rows = {}
+    for name, cue in CUES.items():
+        if name == "right of another pair" and len(pairs) < 2:
+            continue
+        true_h, pred_h, fx_err = [], [], []
+        for k, (left, right, fx_true) in enumerate(pairs):
+            other = pairs[(k + len(pairs) // 2) % len(pairs)][1]  # another pair's right image, half the list away
+            if other.shape != right.shape:
+                other = cv2.resize(other, (right.shape[1], right.shape[0]), interpolation=cv2.INTER_AREA)
+            a, b = cue(left, right, other)
+            fx = calibrator.predict(a, b).rig.fx
+            true_h.append(window_hfov_deg(calibrator, fx_true, a))
+            pred_h.append(window_hfov_deg(calibrator, fx, a))
+            fx_err.append(100 * abs(fx / fx_true - 1))
+        t, p = np.array(true_h), np.array(pred_h)
+        rows[name] = {
+            "hfov_corr": float(np.corrcoef(t, p)[0, 1]) if t.std() > 0 else None,
+            "hfov_abs_median_deg": float(np.median(abs(p - t))),
+            "hfov_pred_std_deg": float(p.std()),
+            "hfov_pred_median_deg": float(np.median(p)),
+            "hfov_true_median_deg": float(np.median(t)),
+            "fx_abs_median_pct": float(np.median(fx_err)),
+        }
+    return rows
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -72,45 +107,48 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
     ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
     ap.add_argument("--pairs", type=int, default=200, help="test pairs, evenly spread over the split (default 200)")
+    ap.add_argument("--real", type=Path, default=ROOT.parent / "shared" / "data" / "real")
     args = ap.parse_args(argv)
     ensure_data("driving")
     calibrator = Calibrator.load(args.model)
     test = SyntheticDataset(DATA, split="test")
     picks = np.linspace(0, len(test) - 1, min(args.pairs, len(test))).round().astype(int)
-    pairs = [test[int(i)] for i in picks]
+    synthetic = [(as_uint8(s["left"]), as_uint8(s["right"]), s["rig"].fx) for s in (test[int(i)] for i in picks)]
     t0 = time.time()
-    rows = {}
-    for name, cue in CUES.items():
-        true_h, pred_h = [], []
-        for k, s in enumerate(pairs):
-            other = as_uint8(pairs[(k + len(pairs) // 2) % len(pairs)]["right"])  # another rig, half the split away
-            left, right = cue(as_uint8(s["left"]), as_uint8(s["right"]), other)
-            W = left.shape[1]
-            fx = calibrator.predict(left, right).rig.fx
-            true_h.append(hfov_deg(s["rig"].fx, W))
-            pred_h.append(hfov_deg(fx, W))
-        t, p = np.array(true_h), np.array(pred_h)
-        rows[name] = {"hfov_corr": float(np.corrcoef(t, p)[0, 1]), "hfov_abs_median_deg": float(np.median(abs(p - t))),
-                      "hfov_pred_std_deg": float(p.std())}  # fmt: skip
-        print(
-            f"{name:24s} corr {rows[name]['hfov_corr']:.2f}  |HFoV err| median {rows[name]['hfov_abs_median_deg']:5.1f}"
-        )
+    sets = {"synthetic test rigs": cue_table(calibrator, synthetic)}
+    for s in real_sets(args.real):
+        pairs = [(rgb(left), rgb(right), s["truth"].fx) for _name, left, right in s["pairs"]]
+        sets[s["name"]] = cue_table(calibrator, pairs)
     command = "python bench/fov_cues.py" + (f" --model {args.model} --name {args.name}" if args.model else "")
     results = {"command": command, "model": args.model or "shipped", "date": time.strftime("%Y-%m-%d"),
-               "pairs": len(pairs), "seconds": round(time.time() - t0, 1), "true_hfov_std_deg": float(t.std()),
-               "cues": rows}  # fmt: skip
+               "synthetic_pairs": len(synthetic), "seconds": round(time.time() - t0, 1), "sets": sets}  # fmt: skip
     out = ROOT / "bench" / "results" / "fov_cues"
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / f"{args.name}.json", json.dumps(results, indent=1) + "\n")
-    lines = [
-        f"# Cue removal, model {results['model']} ({len(pairs)} driving-episodes test pairs; `{command}`)",
+    lines = [f"# Cue removal, model {results['model']} (`{command}`)", ""]
+    lines += [
+        f"{len(synthetic)} driving-episodes test pairs (rigs never trained on): correlation of predicted and true "
+        "HFoV, median |HFoV error|, spread of the predictions. Real sets: median predicted and true HFoV of the "
+        "network's window, median |fx error|.",
         "",
-        "| removed | HFoV corr | HFoV abs err median [deg] | predicted HFoV std [deg] |",
-        "|---|---|---|---|",
+        "| removed | synthetic: corr | abs err [deg] | pred median / std [deg] | "
+        + " | ".join(f"{n}: pred / true HFoV [deg], fx err [%]" for n in list(sets)[1:])
+        + " |",
+        "|---" * (4 + len(sets) - 1) + "|",
     ]
-    lines += [f"| {n} | {r['hfov_corr']:.2f} | {r['hfov_abs_median_deg']:.1f} | {r['hfov_pred_std_deg']:.1f} |"
-              for n, r in rows.items()]  # fmt: skip
-    lines += ["", f"True HFoV std over these pairs: {results['true_hfov_std_deg']:.1f} deg."]
+    for cue in CUES:
+        r = sets["synthetic test rigs"][cue]
+        spread = f"{r['hfov_pred_median_deg']:.0f} / {r['hfov_pred_std_deg']:.0f}"
+        cells = [cue, f"{r['hfov_corr']:.2f}", f"{r['hfov_abs_median_deg']:.1f}", spread]
+        for name in list(sets)[1:]:
+            q = sets[name].get(cue)
+            cells.append(
+                f"{q['hfov_pred_median_deg']:.0f} / {q['hfov_true_median_deg']:.0f}, {q['fx_abs_median_pct']:.0f}"
+                if q
+                else "-"
+            )
+        lines.append("| " + " | ".join(cells) + " |")
+        print("  ".join(cells))
     atomic_write_text(out / f"{args.name}.md", "\n".join(lines) + "\n")
     return results
 

@@ -38,7 +38,7 @@ SYNTHETIC = ROOT / "bench" / "work" / "data" / "driving-episodes-full"
 SYNTHETIC_PAIRS = 12  # first frame of every 50th test pair: 12 of the 50 test rigs
 
 
-def _rgb(image) -> np.ndarray:
+def rgb(image) -> np.ndarray:
     """A path or an (h, w, 3) uint8 array -> (h, w, 3) uint8 RGB."""
     if isinstance(image, (str, Path)):
         from PIL import Image
@@ -101,7 +101,7 @@ def sweep_sets(calibrator: Calibrator, real: Path) -> dict[str, dict]:
     if synthetic:
         sets["synthetic"] = sweep(calibrator, synthetic)
     for s in real_sets(real):
-        pairs = [(name, _rgb(left), _rgb(right), s["truth"]) for name, left, right in s["pairs"]]
+        pairs = [(name, rgb(left), rgb(right), s["truth"]) for name, left, right in s["pairs"]]
         sets[s["name"]] = sweep(calibrator, pairs)
     return sets
 
