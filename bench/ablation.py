@@ -98,6 +98,12 @@ CELLS = (
         )
         for k in (1, 2)
     ),
+    Cell(
+        "fix-pretrained-hide",
+        "the pretrained backbone with the upper or lower part of half the training pairs flattened (augment.hide)",
+        "fix-pretrained-hide",
+        backbone="efficientnet_lite0",
+    ),
     Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
     Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
     Cell("abl-constant-lr", "constant learning rate (the paper's) instead of one-cycle", "abl-constant-lr"),

@@ -10,8 +10,10 @@ import torch
 
 from stereocalib.core.params import OUTPUTS
 from stereocalib.datasets.sample import make_sample
+from stereocalib.errors import StereocalibError
 from stereocalib.synth.render import render_samples
 from stereocalib.training import augment
+from stereocalib.training.config import TrainConfig
 from stereocalib.training.transforms import PrepareSample
 
 
@@ -71,3 +73,34 @@ def test_photometric_changes_images_not_labels_and_is_seeded(sample):
             gray += 1
             assert torch.equal(right[0], right[2])  # both cameras monochrome
     assert changed >= 30 and 1 <= gray <= 15
+
+
+def test_hide_flattens_the_same_band_of_both_images_and_keeps_the_labels(sample):
+    left0, right0 = sample["left"], sample["right"]
+    H = left0.shape[-2]
+    sides = set()
+    for seed in range(30):
+        left, right = augment.hide(left0, right0, torch.Generator().manual_seed(seed))
+        flat = [bool((img[:, r] == img[:, r, :1]).all()) and not bool((img[:, r] == img0[:, r]).all())
+                for img, img0 in ((left, left0), (right, right0)) for r in range(H)]  # fmt: skip
+        left_rows, right_rows = flat[:H], flat[H:]
+        assert left_rows == right_rows  # the same rows in both cameras
+        hidden = [r for r in range(H) if left_rows[r]]
+        assert 0.3 * H - 1 <= len(hidden) <= 0.7 * H + 1
+        assert hidden == list(range(hidden[0], hidden[0] + len(hidden))) and hidden[0] in (0, H - len(hidden))
+        sides.add(hidden[0] == 0)
+        kept = [r for r in range(H) if r not in hidden]
+        assert torch.equal(left[:, kept], left0[:, kept]) and torch.equal(right[:, kept], right0[:, kept])
+        band = slice(hidden[0], hidden[-1] + 1)  # each image's own mean colour over the band
+        torch.testing.assert_close(left[:, band, 0], left0[:, band].mean((1, 2))[:, None].expand(-1, len(hidden)))
+    assert sides == {True, False}  # upper and lower parts both occur
+    plain = PrepareSample((64, 32))(sample, torch.Generator().manual_seed(3))
+    hidden = PrepareSample((64, 32), hide=1.0)(sample, torch.Generator().manual_seed(3))
+    torch.testing.assert_close(hidden["target"], plain["target"], rtol=0, atol=0, equal_nan=True)
+    assert not torch.equal(hidden["left"], plain["left"])
+    # hide = 0 draws nothing: the other augmentations see the random numbers they saw before.
+    a = PrepareSample((64, 32), mirror=True, augment="photometric")(sample, torch.Generator().manual_seed(5))
+    b = PrepareSample((64, 32), mirror=True, augment="photometric", hide=0.0)(sample, torch.Generator().manual_seed(5))
+    assert torch.equal(a["left"], b["left"]) and torch.equal(a["target"], b["target"])
+    with pytest.raises(StereocalibError, match="hide: a probability"):
+        TrainConfig.from_dict({"hide": 1.5})

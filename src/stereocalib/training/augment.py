@@ -7,6 +7,10 @@ number from the sample's generator (so a training run stays reproducible).
   KITTI's gray cameras), exposure (shared gain and a small per-camera difference), white balance, gamma,
   vignetting (radial fall-off about the image centre, the same in both cameras), Gaussian blur (defocus, motion),
   signal-dependent sensor noise, JPEG compression.
+- :func:`hide`: the upper or the lower part of both images (30-70 % of the height, the same rows in both) replaced
+  by each image's mean colour there, labels unchanged. The network then has to find the camera in what is left:
+  the renderer's street canyons let it read the field of view from the upper half alone, a cue that real images
+  do not share (README, ``bench/fov_cues.py``).
 - :func:`zoom`: a centred crop of 60-100 % of the image's side (same aspect, a few percent of jitter), which is a
   narrower field of view of the same scene: fx and fy stay in pixels, the principal point moves by the crop
   offset and the label resolution becomes the window's. Centred, because the estimator crops the centre of a
@@ -32,6 +36,7 @@ from stereocalib.core.camera import StereoRig
 _LUMA = torch.tensor([0.299, 0.587, 0.114]).view(3, 1, 1)
 ZOOM_RANGE = (0.6, 1.0)  # window side / image side
 ZOOM_JITTER = 0.03  # centre offset, fraction of the window side
+HIDE_RANGE = (0.3, 0.7)  # hidden rows / image height
 
 
 def _uniform(g: torch.Generator | None, lo: float, hi: float) -> float:
@@ -95,6 +100,22 @@ def photometric(
             x = x[:1].expand(3, -1, -1)
         x = x.clamp(0, 1)
         out.append(_jpeg(x, quality) if quality else x)
+    return out[0], out[1]
+
+
+def hide(
+    left: torch.Tensor, right: torch.Tensor, g: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flatten the upper or the lower part (see the module docstring) of a pair of (3, H, W) images."""
+    H = left.shape[-2]
+    upper = _chance(g, 0.5)
+    rows = max(1, round(_uniform(g, *HIDE_RANGE) * H))
+    band = slice(0, rows) if upper else slice(H - rows, H)
+    out = []
+    for img in (left, right):
+        x = img.clone()
+        x[:, band] = img[:, band].mean((1, 2), keepdim=True)
+        out.append(x)
     return out[0], out[1]
 
 

@@ -63,7 +63,8 @@ class TrainConfig:
     resized, labels are scale-free so nothing else changes); lr_schedule: ``constant`` | ``onecycle`` |
     ``cosine``; patience: early-stopping epochs without a better validation error; mirror: the mirror-and-swap
     augmentation; augment: ``none`` | ``photometric`` (camera and sensor randomisation) | ``full`` (that and a
-    centred zoom; :mod:`stereocalib.training.augment`); recompute_bn: re-estimate BatchNorm statistics over the
+    centred zoom; :mod:`stereocalib.training.augment`); hide: the probability that a training pair has its upper
+    or lower part flattened (``augment.hide``); recompute_bn: re-estimate BatchNorm statistics over the
     training set after training; bn_batches: at most this many training batches for it; towns: train and validate
     on these town styles only (empty: all; the cross-town protocol trains on town 1).
     """
@@ -88,6 +89,7 @@ class TrainConfig:
     patience: int = 5
     mirror: bool = True
     augment: str = "none"
+    hide: float = 0.0
     recompute_bn: bool = True
     bn_batches: int = 200
     seed: int = 0
@@ -115,6 +117,8 @@ class TrainConfig:
         for name in ("lr", "weight_decay", "min_disparity"):
             if not math.isfinite(float(getattr(self, name))):
                 raise StereocalibError(f"config {name}: must be a finite number, got {getattr(self, name)}")
+        if not 0.0 <= float(self.hide) <= 1.0:
+            raise StereocalibError(f"config hide: a probability in [0, 1], got {self.hide}")
         if not self.lr > 0:
             raise StereocalibError(f"config lr: must be > 0, got {self.lr}")
         if self.weight_decay < 0:

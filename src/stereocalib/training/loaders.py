@@ -129,7 +129,7 @@ class StereoDataModule(L.LightningDataModule):
         self.config = config
         size = tuple(config.input_size)
         self.train_set = open_dataset(self.root, "train", None, cache=config.cache, towns=config.towns)
-        self.train_prepare = PrepareSample(size, config.points, config.mirror, config.augment)
+        self.train_prepare = PrepareSample(size, config.points, config.mirror, config.augment, config.hide)
         self.val_set = open_dataset(
             self.root, "val", PrepareSample(size, config.points, False), cache=config.cache, towns=config.towns
         )

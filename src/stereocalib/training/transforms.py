@@ -55,12 +55,18 @@ class PrepareSample:
     ``size`` is the label resolution (W, H) of the original images; the images are resized to ``input_size``.
     ``points`` - 1 extra CPL pixels are drawn from the true disparity map; ``mirror``: with probability 1/2 the
     pair is mirrored and swapped (training only); ``augment`` (one of :data:`AUGMENTS`, training only) zooms first
-    and randomises the camera last. Random draws use ``generator`` (training: one seeded per sample and epoch by
-    :class:`~stereocalib.training.loaders.EpochSeeded`), else torch's global generator.
+    and randomises the camera last; ``hide``: the probability of :func:`~stereocalib.training.augment.hide` (training
+    only), applied before the camera randomisation. Random draws use ``generator`` (training: one seeded per sample
+    and epoch by :class:`~stereocalib.training.loaders.EpochSeeded`), else torch's global generator.
     """
 
     def __init__(
-        self, input_size: tuple[int, int], points: int = 1, mirror: bool = False, augment: str = "none"
+        self,
+        input_size: tuple[int, int],
+        points: int = 1,
+        mirror: bool = False,
+        augment: str = "none",
+        hide: float = 0.0,
     ) -> None:
         if augment not in AUGMENTS:
             raise ValueError(f"augment must be one of {AUGMENTS}, got {augment!r}")
@@ -68,6 +74,7 @@ class PrepareSample:
         self.points = int(points)
         self.mirror = mirror
         self.augment = augment
+        self.hide = float(hide)
 
     def __call__(self, sample: dict[str, Any], generator: torch.Generator | None = None) -> dict[str, Any]:
         left, right, rig = sample["left"], sample["right"], sample["rig"]
@@ -89,6 +96,8 @@ class PrepareSample:
             ref = torch.tensor([u_ref, float(ref[1])])
             target = target_vector(rig, u_ref, float(ref[1]), d_ref)
             extra = torch.stack([mirror_pixels(extra[:, 0], extra[:, 2], W), extra[:, 1], extra[:, 2]], -1)
+        if self.hide > 0 and bool(torch.rand((), generator=generator) < self.hide):
+            left, right = augment.hide(left, right, generator)
         if self.augment != "none":
             left, right = augment.photometric(left, right, generator)
         out = {
