@@ -20,6 +20,7 @@ max_epochs: 40
 patience: 40
 mirror: true
 augment: none
+hide: 0.0
 recompute_bn: true
 bn_batches: 200
 seed: 0
