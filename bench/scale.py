@@ -9,10 +9,10 @@ Every step resumes where a stop left it, also on a fresh machine:
    depends only on its own index, so the benchmark's 50 test rigs are test rigs here too and never trained on.
 2. Training into ``bench/work/scale/<cell>``. Whenever the trainer writes a new ``last.ckpt``, this script copies
    the run's checkpoints, config and CSV logs to ``bench/results/scale/<cell>/run/`` (tracked), and a run folder
-   without checkpoints is restored from there before ``--resume``. Commit that folder once a session, before it
-   stops, not every epoch: each committed ``last.ckpt`` (weights and Adam state, 70 MB for EfficientNet-Lite0)
-   stays in the history. ``*.ckpt`` is git-ignored so that an ordinary ``git add`` never takes them: add them with
-   ``git add -f bench/results/scale/<cell>/run``. A finished run keeps only ``best.ckpt``, without optimizer state.
+   without checkpoints is restored from there before ``--resume``. The checkpoints are git-ignored (``*.ckpt``:
+   ``last.ckpt`` with its Adam state is 70 MB for EfficientNet-Lite0, too large for the repository), so they survive
+   a stop only on the same machine; the config, logs and per-epoch real-set records are committed. A finished run
+   keeps only ``best.ckpt``, without optimizer state.
 3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
    and on the real sets, into ``bench/results/scale/<cell>/``. The real sets are also measured after every epoch
    (``run/real_by_epoch.json``; never trained on, and not used to pick the checkpoint).
