@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 from ablation import DATA, ROOT, ensure_data
-from fov_sweep import rgb
+from fov_sweep import rgb, window_hfov
 from real_data import real_sets
 
 from stereocalib.atomic import atomic_write_text
@@ -67,12 +66,6 @@ CUES = {
 }
 
 
-def window_hfov_deg(calibrator: Calibrator, fx: float, image: np.ndarray) -> float:
-    """HFoV (deg) of the network's centred window of ``image`` for ``fx`` (px)."""
-    w = calibrator.crop_box((image.shape[1], image.shape[0]))[2]
-    return math.degrees(2.0 * math.atan(w / (2.0 * fx)))
-
-
 def cue_table(calibrator: Calibrator, pairs: list[tuple[np.ndarray, np.ndarray, float]]) -> dict[str, dict]:
     """Per manipulation: the correlation of predicted and true window HFoV over ``pairs`` (left, right, true fx),
     the median |HFoV error| (deg), the spread of the predictions (deg), the median predicted HFoV and |fx error|."""
@@ -87,8 +80,8 @@ def cue_table(calibrator: Calibrator, pairs: list[tuple[np.ndarray, np.ndarray, 
                 other = cv2.resize(other, (right.shape[1], right.shape[0]), interpolation=cv2.INTER_AREA)
             a, b = cue(left, right, other)
             fx = calibrator.predict(a, b).rig.fx
-            true_h.append(window_hfov_deg(calibrator, fx_true, a))
-            pred_h.append(window_hfov_deg(calibrator, fx, a))
+            true_h.append(window_hfov(calibrator, fx_true, (a.shape[1], a.shape[0])))
+            pred_h.append(window_hfov(calibrator, fx, (a.shape[1], a.shape[0])))
             fx_err.append(100 * abs(fx / fx_true - 1))
         t, p = np.array(true_h), np.array(pred_h)
         rows[name] = {

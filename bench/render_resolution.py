@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 
 import numpy as np
 from ablation import DATA, ROOT, WORK, ensure_data, stereocalib_cli
+from fov_sweep import window_hfov
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.datasets.sample import as_uint8
@@ -27,13 +27,6 @@ from stereocalib.inference.calibrator import Calibrator
 
 PAIRS = 1200  # 100 episodes, 10 of them test rigs
 SHARP = WORK / "data" / "driving-episodes-448"
-
-
-def window_hfov_deg(calibrator: Calibrator, fx: float, sample: dict) -> float:
-    """HFoV (deg) of the network's centred window in the sample's image, for ``fx`` (px)."""
-    H, W = sample["left"].shape[-2:]
-    w = calibrator.crop_box((W, H))[2]
-    return math.degrees(2.0 * math.atan(w / (2.0 * fx)))
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -58,7 +51,8 @@ def main(argv: list[str] | None = None) -> dict:
         for s in pair:
             fx = calibrator.predict(as_uint8(s["left"]), as_uint8(s["right"])).rig.fx
             truth = s["rig"].fx
-            row.append((window_hfov_deg(calibrator, fx, s), window_hfov_deg(calibrator, truth, s), fx / truth - 1))
+            size = (s["left"].shape[-1], s["left"].shape[-2])
+            row.append((window_hfov(calibrator, fx, size), window_hfov(calibrator, truth, size), fx / truth - 1))
         rows.append(row)
     a = np.array(rows)  # (pairs, resolution, (predicted HFoV, true HFoV, relative fx error))
     assert np.allclose(a[:, 0, 1], a[:, 1, 1]), "the two renders must share their scale-free labels"
