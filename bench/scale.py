@@ -7,12 +7,13 @@ Every step resumes where a stop left it, also on a fresh machine:
    ``bench/work/data/<preset>-episodes-<pairs>``. The renderer is deterministic, so a fresh machine re-renders the
    same files. With seed 0 its first 6,000 pairs are the benchmark's ``driving-episodes`` dataset and a rig's split
    depends only on its own index, so the benchmark's 50 test rigs are test rigs here too and never trained on.
-2. Training into ``bench/work/scale/<cell>``. Whenever the trainer writes a new ``last.ckpt``, this script copies
-   the run's checkpoints, config and CSV logs to ``bench/results/scale/<cell>/run/`` (tracked), and a run folder
-   without checkpoints is restored from there before ``--resume``. The checkpoints are git-ignored (``*.ckpt``:
-   ``last.ckpt`` with its Adam state is 70 MB for EfficientNet-Lite0, too large for the repository), so they survive
-   a stop only on the same machine; the config, logs and per-epoch real-set records are committed. A finished run
-   keeps only ``best.ckpt``, without optimizer state.
+2. Training into ``bench/work/scale/<cell>``. Whenever the trainer writes a new ``last.ckpt``, this script keeps
+   the run in ``bench/results/scale/<cell>/run/`` (tracked): its config, CSV logs, ``resume.pt`` (``last.ckpt``
+   made compact: float16 weights, no Adam moments; 12 MB instead of 70 MB for EfficientNet-Lite0) and, while the
+   best epoch is not the last one, ``best.pt`` (``best.ckpt``, compact). A run folder without checkpoints (a fresh
+   machine) is rebuilt from those before ``--resume``, which then restarts Adam's moments: close to, not bit for
+   bit like, an uninterrupted run (``stereocalib.training.checkpoint.write_compact``). On the same machine the run
+   folder's own ``last.ckpt`` resumes exactly. A finished run keeps only ``best.pt``.
 3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
    and on the real sets, into ``bench/results/scale/<cell>/``. The real sets are also measured after every epoch
    (``run/real_by_epoch.json``; never trained on, and not used to pick the checkpoint).
@@ -28,47 +29,55 @@ import threading
 import time
 from pathlib import Path
 
-import torch
 from ablation import DATA, REAL, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
 from fov_sweep import sweep_sets
 
-from stereocalib.atomic import atomic_open, atomic_write_text
+from stereocalib.atomic import atomic_write_text
 from stereocalib.benchmark.protocols import SIZES
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.models.config import read_checkpoint
+from stereocalib.training.checkpoint import expand_compact, write_compact
 
 RESULTS = ROOT / "bench" / "results" / "scale"
-#: What is kept of a run folder between sessions (paths relative to the run).
-KEPT = ("config.yaml", "best.ckpt", "last.ckpt")
-#: Lightning checkpoint entries that only resuming needs, left out of the kept best.ckpt.
-TRAINING_STATE = ("optimizer_states", "lr_schedulers")
+#: The kept, compact copies of the run's checkpoints (tracked; see the module docstring).
+RESUME, BEST = "resume.pt", "best.pt"
 
 
-def _keep(run: Path, kept: Path) -> None:
-    """Copy the run's checkpoints, config and CSV logs to ``kept`` (each file atomically). best.ckpt is kept
-    without its optimizer state (a third of its size for Adam): only last.ckpt is resumed from."""
-    files = [run / name for name in KEPT] + sorted(run.glob("logs/version_*/metrics.csv"))
-    for src in files:
+def _keep(run: Path, kept: Path, done: bool = False) -> None:
+    """Copy the run's config and CSV logs to ``kept`` (each file atomically) and write its compact checkpoints."""
+    for src in [run / "config.yaml", *sorted(run.glob("logs/version_*/metrics.csv"))]:
         if src.is_file():
             dst = kept / src.relative_to(run)
             dst.parent.mkdir(parents=True, exist_ok=True)
-            if src.name == "best.ckpt":
-                ckpt = read_checkpoint(src)
-                for key in TRAINING_STATE:
-                    ckpt.pop(key, None)
-                with atomic_open(dst, "wb") as fh:
-                    torch.save(ckpt, fh)
-                continue
             tmp = dst.with_name(dst.name + ".tmp")
             shutil.copyfile(src, tmp)
             tmp.replace(dst)
+    last, best = run / "last.ckpt", run / "best.ckpt"
+    if done:
+        write_compact(best, kept / BEST, resumable=False)
+        (kept / RESUME).unlink(missing_ok=True)  # nothing resumes a finished run
+        return
+    if last.is_file():
+        write_compact(last, kept / RESUME)
+    if best.is_file() and last.is_file() and _epoch(best) != _epoch(last):
+        write_compact(best, kept / BEST, resumable=False)
+    else:
+        (kept / BEST).unlink(missing_ok=True)  # best.ckpt is last.ckpt's network
+
+
+def _epoch(checkpoint: Path) -> int:
+    return int(read_checkpoint(checkpoint)["epoch"])
 
 
 def _restore(run: Path, kept: Path) -> None:
-    """Put the kept files back into a run folder that lost them (a fresh machine)."""
-    if (run / "best.ckpt").exists() or not (kept / "best.ckpt").exists():
+    """Rebuild the checkpoints of a run folder that lost them (a fresh machine) from the kept compact copies."""
+    if (run / "best.ckpt").exists() or not ((kept / RESUME).exists() or (kept / BEST).exists()):
         return
-    shutil.copytree(kept, run, dirs_exist_ok=True)
+    run.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(kept / "config.yaml", run / "config.yaml")
+    if (kept / RESUME).exists():
+        expand_compact(kept / RESUME, run / "last.ckpt")
+    expand_compact(kept / BEST if (kept / BEST).exists() else kept / RESUME, run / "best.ckpt")
     print(f"restored {run.relative_to(ROOT)} from {kept.relative_to(ROOT)}", flush=True)
 
 
@@ -157,7 +166,7 @@ def main() -> None:
         atomic_write_text(
             kept / "done", f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n"
         )
-        (kept / "last.ckpt").unlink(missing_ok=True)  # nothing resumes a finished run
+        _keep(run, kept, done=True)
     _restore(run, kept)
     stereocalib_cli(evaluate, logs / f"{a.cell}.log")
     record = {

@@ -16,7 +16,7 @@ from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import OUTPUTS, RIG_FIELDS
 from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
-from stereocalib.training.checkpoint import load_checkpoint
+from stereocalib.training.checkpoint import expand_compact, load_checkpoint, write_compact
 from stereocalib.training.config import TrainConfig
 from stereocalib.training.loaders import StereoDataModule, check_split_protocol
 from stereocalib.training.module import lr_factor, recompute_batchnorm
@@ -229,6 +229,32 @@ def test_resume_continues_from_the_saved_step(dataset, tmp_path):
     # CPL-A weights are logged every epoch and stay away from zero.
     weights = pd.concat(logs).filter(like="cpl_weight/").dropna()
     assert len(weights) == 2 and (weights.to_numpy() > 0.5).all()
+
+
+def test_a_compact_checkpoint_resumes_on_a_fresh_run_folder(dataset, tmp_path):
+    run, fresh = tmp_path / "run", tmp_path / "fresh"
+    config = quick_config("mn-cpl-a", max_epochs=1, recompute_bn=False)
+    steps = train(config, dataset, run, progress=False)["global_step"]
+    write_compact(run / "last.ckpt", tmp_path / "resume.pt")
+    write_compact(run / "best.ckpt", tmp_path / "best.pt", resumable=False)
+    full = torch.load(run / "last.ckpt", weights_only=False)
+    compact = torch.load(tmp_path / "resume.pt", weights_only=False)
+    # Adam's moments are gone and the weights are float16: well under half of last.ckpt.
+    assert (tmp_path / "resume.pt").stat().st_size < 0.45 * (run / "last.ckpt").stat().st_size
+    assert compact["optimizer_states"][0]["state"] == {} and compact["lr_schedulers"] == full["lr_schedulers"]
+    assert "optimizer_states" not in torch.load(tmp_path / "best.pt", weights_only=False)
+
+    fresh.mkdir()
+    (fresh / "config.yaml").write_bytes((run / "config.yaml").read_bytes())
+    expand_compact(tmp_path / "resume.pt", fresh / "last.ckpt")
+    expanded = torch.load(fresh / "last.ckpt", weights_only=False)["state_dict"]
+    for name, weight in full["state_dict"].items():
+        assert expanded[name].dtype == weight.dtype
+        if weight.is_floating_point():
+            torch.testing.assert_close(expanded[name], weight, rtol=1e-3, atol=1e-4)
+    resumed = train(config.replace(max_epochs=2), dataset, fresh, resume=True, progress=False)
+    assert resumed["global_step"] == 2 * steps
+    assert torch.load(fresh / "last.ckpt", weights_only=False)["epoch"] == 1
 
 
 def test_training_is_deterministic_on_cpu(dataset, tmp_path):

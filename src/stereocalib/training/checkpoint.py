@@ -52,3 +52,43 @@ def update_weights(path: str | os.PathLike, model: CalibrationNet, **info: Any) 
     ckpt.setdefault("stereocalib", {}).update(info)
     with atomic_open(path, "wb") as fh:
         torch.save(ckpt, fh)
+
+
+#: float16 holds |x| <= 65504; a floating tensor beyond this stays float32 in a compact checkpoint.
+HALF_LIMIT = 6.0e4
+#: Lightning checkpoint entries that only resuming training needs.
+TRAINING_STATE = ("optimizer_states", "lr_schedulers", "loops", "callbacks")
+
+
+def _fits_half(tensor: torch.Tensor) -> bool:
+    """Whether a float32 tensor can be stored as float16 without overflow."""
+    return tensor.dtype == torch.float32 and (tensor.numel() == 0 or float(tensor.abs().max()) < HALF_LIMIT)
+
+
+def write_compact(src: str | os.PathLike, dst: str | os.PathLike, resumable: bool = True) -> None:
+    """Write a small copy of the checkpoint ``src`` to ``dst`` (atomically), for keeping a run in a repository.
+
+    Floating weights are stored as float16 (float32 where a value would overflow it) and the optimizer's per-weight
+    state (Adam's two moments: two thirds of a ``last.ckpt``) is left out. With ``resumable`` the epoch, step,
+    learning-rate schedule, loop progress and callback state (best score, early stopping) are kept whole, so
+    :func:`expand_compact` gives a ``last.ckpt`` that ``--resume`` continues from; resuming restarts Adam's moments
+    and rounds the weights to float16, so the run goes on close to, not bit for bit like, an uninterrupted one
+    (docs/design.md section 2.4). Without ``resumable`` only the network and its config are kept."""
+    ckpt = read_checkpoint(src)
+    ckpt["state_dict"] = {k: v.half() if _fits_half(v) else v for k, v in ckpt["state_dict"].items()}
+    if resumable:
+        for optimizer in ckpt.get("optimizer_states", []):
+            optimizer["state"] = {}
+    else:
+        for key in TRAINING_STATE:
+            ckpt.pop(key, None)
+    with atomic_open(dst, "wb") as fh:
+        torch.save(ckpt, fh)
+
+
+def expand_compact(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Turn a checkpoint written by :func:`write_compact` back into a float32 Lightning checkpoint at ``dst``."""
+    ckpt = read_checkpoint(src)
+    ckpt["state_dict"] = {k: v.float() if v.dtype == torch.float16 else v for k, v in ckpt["state_dict"].items()}
+    with atomic_open(dst, "wb") as fh:
+        torch.save(ckpt, fh)
