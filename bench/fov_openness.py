@@ -5,10 +5,10 @@ come with a wide field of view in the training data, and the network reads open 
 junction, low houses) as wide-angle. Test: render many streets of the ``driving`` and ``varied`` presets (``varied``
 leaves up to 95 % of the building plots empty in 40 % of its towns) with one camera, KITTI's rig at 224x112
 (HFoV ``--hfov``, height 1.65 m, level, baseline 0.54 m), and compare the network's HFoV of the most and the least
-open third of the frames (openness: the share of the upper half farther than 2 px of disparity, i.e. sky and far
-buildings). Under the hypothesis the open frames read wider.
+open third of the frames (openness: the share of the upper half that is sky, disparity 0: no surface within the
+preset's 400 m). Under the hypothesis the open frames read wider.
 
-Usage: python bench/fov_openness.py [--model CKPT_OR_FOLDER] [--name NAME] [--frames 60] [--hfov 55]
+Usage: python bench/fov_openness.py [--model CKPT_OR_FOLDER] [--name NAME] [--frames 90] [--hfov 55]
 Writes bench/results/fov_openness/<name>.json and .png (the most and the least open frames with their HFoV).
 """
 
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
     ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
-    ap.add_argument("--frames", type=int, default=60, help="frames per preset, one per street (default 60)")
+    ap.add_argument("--frames", type=int, default=90, help="frames per preset, one per street (default 90)")
     ap.add_argument("--hfov", type=float, default=55.0, help="camera HFoV [deg] (default 55: KITTI's window)")
     args = ap.parse_args(argv)
     calibrator = Calibrator.load(args.model)
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> dict:
         openness, hfov, images = [], [], []
         for episode in range(args.frames):
             s = render_sample(name, SEED, episode * frames_per_episode + frames_per_episode // 2, size=SIZE)
-            openness.append(float((s.disparity[: SIZE[1] // 2] < 2.0).mean()))
+            openness.append(float((s.disparity[: SIZE[1] // 2] <= 0.0).mean()))
             hfov.append(window_hfov(calibrator, calibrator.predict(s.left, s.right).rig.fx, SIZE))
             images.append(s.left)
         openness, hfov = np.array(openness), np.array(hfov)
