@@ -16,7 +16,8 @@ Every step resumes where a stop left it, also on a fresh machine:
    folder's own ``last.ckpt`` resumes exactly. A finished run keeps only ``best.pt``.
 3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
    and on the real sets, into ``bench/results/scale/<cell>/``. The real sets are also measured after every epoch
-   (``run/real_by_epoch.json``; never trained on, and not used to pick the checkpoint).
+   (``run/real_by_epoch.json`` and ``.png``, beside the training curves ``run/curves.png``; never trained on, and
+   not used to pick the checkpoint).
 """
 
 from __future__ import annotations
@@ -29,14 +30,16 @@ import threading
 import time
 from pathlib import Path
 
-from ablation import DATA, REAL, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
+import numpy as np
+from ablation import DATA, REAL, REAL_COLUMNS, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
 from fov_sweep import sweep_sets
 
-from stereocalib.atomic import atomic_write_text
+from stereocalib.atomic import atomic_write_bytes, atomic_write_text
 from stereocalib.benchmark.protocols import SIZES
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.models.config import read_checkpoint
 from stereocalib.training.checkpoint import expand_compact, write_compact
+from stereocalib.training.curves import plot_curves
 
 RESULTS = ROOT / "bench" / "results" / "scale"
 #: The kept, compact copies of the run's checkpoints (tracked; see the module docstring).
@@ -96,6 +99,38 @@ def _record_real(run: Path, kept: Path) -> None:
         slopes = {name: {k: s[k] for k in ("slope", "hfov_error_median_deg")} for name, s in sweep.items()}
         row = {"epochs": epochs, **errors, "fov_sweep": slopes}
         atomic_write_text(path, json.dumps([*rows, row], indent=1) + "\n")
+        _plot_real([*rows, row], kept / "real_by_epoch.png")
+        plot_curves(kept, kept / "curves.png")
+
+
+def _plot_real(rows: list[dict], out: Path) -> None:
+    """real_by_epoch.png: each real set's median |fx error| and every set's zoom-sweep slope against the epoch."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [row["epochs"] for row in rows]
+    fig, (ax_fx, ax_slope) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for key, label in REAL_COLUMNS.items():
+        ax_fx.plot(epochs, [row.get(key, {}).get("fx", np.nan) for row in rows], marker="o", ms=3, label=label)
+    for name in rows[-1]["fov_sweep"]:
+        slopes = [row["fov_sweep"].get(name, {}).get("slope", np.nan) for row in rows]
+        ax_slope.plot(epochs, slopes, marker="o", ms=3, label=name.split(" (")[0], lw=2.5 if name == "synthetic" else 1)
+    ax_fx.axhline(15, color="grey", ls=":", lw=1, label="goal 15 %")
+    ax_fx.set(xlabel="epochs trained", ylabel="median |fx error| [%]", title="real sets (never trained on)")
+    ax_slope.axhline(1, color="grey", ls=":", lw=1)
+    ax_slope.set(xlabel="epochs trained", ylabel="slope", title="zoom sweep: predicted vs true HFoV (1 = follows)")
+    for ax in (ax_fx, ax_slope):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(out, buf.getvalue())
 
 
 def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
