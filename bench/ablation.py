@@ -104,6 +104,14 @@ CELLS = (
         "fix-pretrained-hide",
         backbone="efficientnet_lite0",
     ),
+    Cell(
+        "fix-pretrained-varied",
+        "the pretrained backbone trained on the `varied` preset (randomised streets, open land, light), tested on "
+        "`driving`",
+        "abl-pretrained",
+        backbone="efficientnet_lite0",
+        preset="varied",
+    ),
     Cell("sn-cpl-a", "loss: CPL-A (the paper's) instead of the baseline MAE", "sn-cpl-a"),
     Cell("abl-cpl-dense", "loss: CPL-A with 16 points a sample instead of the one reference pixel", "abl-cpl-dense"),
     Cell("abl-constant-lr", "constant learning rate (the paper's) instead of one-cycle", "abl-constant-lr"),
