@@ -14,9 +14,9 @@ Writes bench/results/fov_neighbours/<name>.json and .png.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,7 +24,7 @@ from ablation import DATA, REAL, ROOT, ensure_data
 from fov_sweep import rgb, window_hfov
 from real_data import real_sets
 
-from stereocalib.atomic import atomic_write_bytes, atomic_write_text
+from stereocalib.atomic import atomic_write_text
 from stereocalib.datasets.sample import as_uint8
 from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.inference.calibrator import Calibrator
@@ -72,11 +72,10 @@ def _neighbours(query: np.ndarray, pool: np.ndarray, mean, std, k: int) -> tuple
     return idx, np.take_along_axis(sim, idx, 1)
 
 
-def _figure(rows: list[tuple[str, np.ndarray, list[np.ndarray], list[str]]]) -> bytes:
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _figure(rows: list[tuple[str, np.ndarray, list[np.ndarray], list[str]]], out: Path) -> None:
     import matplotlib.pyplot as plt
+
+    from stereocalib.evaluation.plots import save_figure
 
     fig, axes = plt.subplots(len(rows), SHOWN + 1, figsize=(2.1 * (SHOWN + 1), 1.35 * len(rows)), squeeze=False)
     for r, (title, real, near, labels) in enumerate(rows):
@@ -86,11 +85,7 @@ def _figure(rows: list[tuple[str, np.ndarray, list[np.ndarray], list[str]]]) -> 
             ax.set_xticks([]), ax.set_yticks([])
             ax.set_title(label, fontsize=6.5)
     fig.suptitle("real frames (left) and their nearest training renders in the network's feature space", fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    save_figure(fig, out, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -151,7 +146,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / f"{args.name}.json", json.dumps(record, indent=1) + "\n")
-    atomic_write_bytes(OUT / f"{args.name}.png", _figure(shown))
+    _figure(shown, OUT / f"{args.name}.png")
     print(json.dumps(record, indent=1))
     return record
 

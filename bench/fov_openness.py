@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import json
+from pathlib import Path
 
 import numpy as np
 from fov_sweep import window_hfov
 from real_data import KITTI_HEIGHT, ROOT
 
-from stereocalib.atomic import atomic_write_bytes, atomic_write_text
+from stereocalib.atomic import atomic_write_text
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.synth import presets
 from stereocalib.synth.render import render_sample
@@ -44,11 +44,10 @@ def _fixed_camera(base: str, hfov: float) -> str:
     return name
 
 
-def _figure(panels: list[tuple[str, np.ndarray]]) -> bytes:
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _figure(panels: list[tuple[str, np.ndarray]], out: Path) -> None:
     import matplotlib.pyplot as plt
+
+    from stereocalib.evaluation.plots import save_figure
 
     rows = len(panels) // SHOWN
     fig, axes = plt.subplots(rows, SHOWN, figsize=(2.4 * SHOWN, 1.45 * rows), squeeze=False)
@@ -56,11 +55,7 @@ def _figure(panels: list[tuple[str, np.ndarray]]) -> bytes:
         ax.imshow(image)
         ax.set_xticks([]), ax.set_yticks([])
         ax.set_title(title, fontsize=6.5)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    return buf.getvalue()
+    save_figure(fig, out, dpi=100)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -98,7 +93,7 @@ def main(argv: list[str] | None = None) -> dict:
             panels += [(f"{base}, {label}: {openness[i]:.2f} open, net {hfov[i]:.0f} deg", images[i]) for i in picks]
     OUT.mkdir(parents=True, exist_ok=True)
     atomic_write_text(OUT / f"{args.name}.json", json.dumps(record, indent=1) + "\n")
-    atomic_write_bytes(OUT / f"{args.name}.png", _figure(panels))
+    _figure(panels, OUT / f"{args.name}.png")
     print(json.dumps(record, indent=1))
     return record
 

@@ -34,7 +34,7 @@ import numpy as np
 from ablation import DATA, REAL, REAL_COLUMNS, ROOT, WORK, ensure_data, real_errors, stereocalib_cli, summary
 from fov_sweep import sweep_sets
 
-from stereocalib.atomic import atomic_write_bytes, atomic_write_text
+from stereocalib.atomic import atomic_write_text
 from stereocalib.benchmark.protocols import SIZES
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.models.config import read_checkpoint
@@ -69,6 +69,7 @@ def _keep(run: Path, kept: Path, done: bool = False) -> None:
 
 
 def _epoch(checkpoint: Path) -> int:
+    """The epoch index a checkpoint was written at."""
     return int(read_checkpoint(checkpoint)["epoch"])
 
 
@@ -105,12 +106,9 @@ def _record_real(run: Path, kept: Path) -> None:
 
 def _plot_real(rows: list[dict], out: Path) -> None:
     """real_by_epoch.png: each real set's median |fx error| and every set's zoom-sweep slope against the epoch."""
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from stereocalib.evaluation.plots import save_figure
 
     epochs = [row["epochs"] for row in rows]
     fig, (ax_fx, ax_slope) = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -126,11 +124,7 @@ def _plot_real(rows: list[dict], out: Path) -> None:
     for ax in (ax_fx, ax_slope):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    atomic_write_bytes(out, buf.getvalue())
+    save_figure(fig, out, dpi=100)
 
 
 def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
