@@ -15,15 +15,13 @@ Writes bench/results/fov_cues/<name>.json and .md.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 from ablation import DATA, ROOT, ensure_data
-from fov_sweep import rgb, window_hfov
+from fov_sweep import diagnostic_parser, rgb, window_hfov, write_json
 from real_data import real_sets
 
 from stereocalib.atomic import atomic_write_text
@@ -96,9 +94,7 @@ def cue_table(calibrator: Calibrator, pairs: list[tuple[np.ndarray, np.ndarray, 
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
-    ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
+    ap = diagnostic_parser(__doc__)
     ap.add_argument("--pairs", type=int, default=200, help="test pairs, evenly spread over the split (default 200)")
     ap.add_argument("--real", type=Path, default=ROOT.parent / "shared" / "data" / "real")
     args = ap.parse_args(argv)
@@ -116,8 +112,7 @@ def main(argv: list[str] | None = None) -> dict:
     results = {"command": command, "model": args.model or "shipped", "date": time.strftime("%Y-%m-%d"),
                "synthetic_pairs": len(synthetic), "seconds": round(time.time() - t0, 1), "sets": sets}  # fmt: skip
     out = ROOT / "bench" / "results" / "fov_cues"
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / f"{args.name}.json", json.dumps(results, indent=1) + "\n")
+    write_json(out, args.name, results)
     lines = [f"# Cue removal, model {results['model']} (`{command}`)", ""]
     lines += [
         f"{len(synthetic)} driving-episodes test pairs (rigs never trained on): correlation of predicted and true "

@@ -13,7 +13,6 @@ Writes bench/results/fov_neighbours/<name>.json and .png.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -21,10 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 from ablation import DATA, REAL, ROOT, ensure_data
-from fov_sweep import rgb, window_hfov
+from fov_sweep import diagnostic_parser, rgb, window_hfov, write_json
 from real_data import real_sets
 
-from stereocalib.atomic import atomic_write_text
 from stereocalib.datasets.sample import as_uint8
 from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.inference.calibrator import Calibrator
@@ -89,9 +87,7 @@ def _figure(rows: list[tuple[str, np.ndarray, list[np.ndarray], list[str]]], out
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
-    ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
+    ap = diagnostic_parser(__doc__)
     ap.add_argument("-k", type=int, default=8, help="neighbours per query (default 8)")
     args = ap.parse_args(argv)
     ensure_data("driving")
@@ -144,8 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
         "sets": results,
         "seconds": round(time.time() - t0, 1),
     }
-    OUT.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(OUT / f"{args.name}.json", json.dumps(record, indent=1) + "\n")
+    write_json(OUT, args.name, record)
     _figure(shown, OUT / f"{args.name}.png")
     print(json.dumps(record, indent=1))
     return record

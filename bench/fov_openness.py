@@ -14,16 +14,14 @@ Writes bench/results/fov_openness/<name>.json and .png (the most and the least o
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
-from fov_sweep import window_hfov
+from fov_sweep import diagnostic_parser, window_hfov, write_json
 from real_data import KITTI_HEIGHT, ROOT
 
-from stereocalib.atomic import atomic_write_text
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.synth import presets
 from stereocalib.synth.render import render_sample
@@ -59,9 +57,7 @@ def _figure(panels: list[tuple[str, np.ndarray]], out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
-    ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
+    ap = diagnostic_parser(__doc__)
     ap.add_argument("--frames", type=int, default=90, help="frames per preset, one per street (default 90)")
     ap.add_argument("--hfov", type=float, default=55.0, help="camera HFoV [deg] (default 55: KITTI's window)")
     args = ap.parse_args(argv)
@@ -91,8 +87,7 @@ def main(argv: list[str] | None = None) -> dict:
         }  # fmt: skip
         for label, picks in (("most open", open_[::-1][:SHOWN]), ("least open", closed[:SHOWN])):
             panels += [(f"{base}, {label}: {openness[i]:.2f} open, net {hfov[i]:.0f} deg", images[i]) for i in picks]
-    OUT.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(OUT / f"{args.name}.json", json.dumps(record, indent=1) + "\n")
+    write_json(OUT, args.name, record)
     _figure(panels, OUT / f"{args.name}.png")
     print(json.dumps(record, indent=1))
     return record

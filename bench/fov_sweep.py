@@ -56,6 +56,21 @@ def crop(left: np.ndarray, right: np.ndarray, truth: StereoRig, scale: float):
     return left[y0 : y0 + h, x0 : x0 + w], right[y0 : y0 + h, x0 : x0 + w], rig
 
 
+def diagnostic_parser(doc: str) -> argparse.ArgumentParser:
+    """The options every field-of-view diagnostic takes: ``--model`` (default: the shipped model) and ``--name``
+    (the results' file name); ``doc``'s first line describes the script."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
+    ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
+    return ap
+
+
+def write_json(folder: Path, name: str, record: dict) -> None:
+    """Write ``folder/<name>.json`` atomically, making the folder if needed."""
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(folder / f"{name}.json", json.dumps(record, indent=1) + "\n")
+
+
 def window_hfov(calibrator: Calibrator, fx: float, size: tuple[int, int]) -> float:
     """HFoV (deg) of the centred window of the network's aspect ratio in an image of ``size`` (W, H), for ``fx``."""
     w = calibrator.crop_box(size)[2]
@@ -138,9 +153,7 @@ def plot(results: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
-    ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
+    ap = diagnostic_parser(__doc__)
     ap.add_argument("--real", type=Path, default=ROOT.parent / "shared" / "data" / "real")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "fov_sweep")
     args = ap.parse_args(argv)
@@ -155,8 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
         "scales": list(SCALES),
         "sets": sets,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out / f"{args.name}.json", json.dumps(results, indent=1) + "\n")
+    write_json(args.out, args.name, results)
     plot(results, args.out / f"{args.name}.png")
     for name, s in sets.items():
         cells = "  ".join(f"{r['hfov_true_deg']:.0f}->{r['hfov_pred_deg']:.0f}" for r in s["rows"])

@@ -12,15 +12,13 @@ Writes bench/results/render_resolution/<name>.json (the render takes about 20 mi
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
 import numpy as np
 from ablation import DATA, ROOT, WORK, ensure_data, stereocalib_cli
-from fov_sweep import window_hfov
+from fov_sweep import diagnostic_parser, window_hfov, write_json
 
-from stereocalib.atomic import atomic_write_text
 from stereocalib.datasets.sample import as_uint8
 from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.inference.calibrator import Calibrator
@@ -30,9 +28,7 @@ SHARP = WORK / "data" / "driving-episodes-448"
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="checkpoint or shipped-model folder (default: the shipped model)")
-    ap.add_argument("--name", default="shipped", help="results name (default: shipped)")
+    ap = diagnostic_parser(__doc__)
     ap.add_argument("--workers", type=int, default=1, help="rendering processes")
     args = ap.parse_args(argv)
     ensure_data("driving")
@@ -81,8 +77,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
     }
     out = ROOT / "bench" / "results" / "render_resolution"
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / f"{args.name}.json", json.dumps(results, indent=1) + "\n")
+    write_json(out, args.name, results)
     print(json.dumps(results, indent=1))
     return results
 
