@@ -231,6 +231,21 @@ def test_resume_continues_from_the_saved_step(dataset, tmp_path):
     assert len(weights) == 2 and (weights.to_numpy() > 0.5).all()
 
 
+def test_a_compact_checkpoint_keeps_what_float16_cannot_hold(tmp_path):
+    state = {"big": torch.tensor([7.0e4, 1.0]), "small": torch.tensor([0.1, -2.5]), "count": torch.tensor(3),
+             "empty": torch.zeros(0)}  # fmt: skip
+    torch.save({"hyper_parameters": {"config": {}}, "state_dict": state, "optimizer_states": []}, tmp_path / "a.ckpt")
+    write_compact(tmp_path / "a.ckpt", tmp_path / "a.pt")
+    compact = torch.load(tmp_path / "a.pt", weights_only=False)["state_dict"]
+    assert compact["big"].dtype == torch.float32 and compact["small"].dtype == torch.float16
+    assert compact["count"].dtype == torch.int64 and compact["empty"].dtype == torch.float16
+    expand_compact(tmp_path / "a.pt", tmp_path / "b.ckpt")
+    back = torch.load(tmp_path / "b.ckpt", weights_only=False)["state_dict"]
+    assert {k: v.dtype for k, v in back.items()} == {k: v.dtype for k, v in state.items()}
+    torch.testing.assert_close(back["big"], state["big"])
+    torch.testing.assert_close(back["small"], state["small"], rtol=1e-3, atol=0)
+
+
 def test_a_compact_checkpoint_resumes_on_a_fresh_run_folder(dataset, tmp_path):
     run, fresh = tmp_path / "run", tmp_path / "fresh"
     config = quick_config("mn-cpl-a", max_epochs=1, recompute_bn=False)
