@@ -4,7 +4,8 @@ Each manipulation removes one kind of evidence from both images of every test pa
 ``driving-episodes`` dataset (50 rigs never trained on, 40-120 deg HFoV) before :meth:`Calibrator.predict`; the
 network is unchanged. Where the HFoV still follows the truth (correlation of predicted and true HFoV over the pairs),
 the removed evidence was not what it used; where the correlation collapses, it was. Manipulations: Gaussian blur
-(sigma 1.5 and 4 px at 224x112: fine texture, then everything but coarse layout), grayscale, the upper or lower half
+(sigma 1.5 and 4 px of a 224x112 window, scaled to each image's own window: fine texture, then everything but coarse
+layout), grayscale, the upper or lower half
 replaced by its mean colour (the road and the ground against the facades and the sky), the left image as both
 views (no disparity), the right image of another test pair (disparity that does not fit). The same manipulations on
 the real sets (``../shared/data/real`` and the Middlebury motorcycle) show which evidence moves the real answer.
@@ -31,7 +32,14 @@ from stereocalib.inference.calibrator import Calibrator
 
 
 def _blur(sigma: float):
-    return lambda left, right, other: tuple(cv2.GaussianBlur(im, (0, 0), sigma) for im in (left, right))
+    """Gaussian blur of ``sigma`` px of a 224x112 window, scaled to the image's own 2:1 window (a KITTI frame's is
+    752x376, so 3.4x more pixels), so that real and synthetic images lose the same share of their detail."""
+
+    def apply(left, right, other):
+        scale = min(left.shape[0], left.shape[1] / 2) / 112
+        return tuple(cv2.GaussianBlur(im, (0, 0), sigma * scale) for im in (left, right))
+
+    return apply
 
 
 def _gray(left, right, other):
