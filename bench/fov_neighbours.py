@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from ablation import DATA, REAL, ROOT, ensure_data
-from fov_sweep import diagnostic_parser, rgb, window_hfov, write_json
+from fov_sweep import diagnostic_parser, predicted_hfov, rgb, window_hfov, write_json
 from real_data import real_sets
 
 from stereocalib.datasets.sample import as_uint8
@@ -48,7 +48,7 @@ def _features(calibrator: Calibrator, pairs) -> tuple[np.ndarray, list[np.ndarra
 
 
 def _pool(calibrator: Calibrator, split: str) -> dict:
-    """Features, true window HFoV (deg) and thumbnails of every pair of one split of the benchmark data."""
+    """Pairs, features, true window HFoV (deg) and thumbnails of every pair of one split of the benchmark data."""
     ds = SyntheticDataset(DATA, split=split)
     pairs, hfov = [], []
     for i in range(len(ds)):
@@ -57,7 +57,7 @@ def _pool(calibrator: Calibrator, split: str) -> dict:
         pairs.append((left, right))
         hfov.append(window_hfov(calibrator, s["rig"].fx, (left.shape[1], left.shape[0])))
     feats, thumbs = _features(calibrator, pairs)
-    return {"features": feats, "hfov": np.array(hfov), "thumbs": thumbs}
+    return {"pairs": pairs, "features": feats, "hfov": np.array(hfov), "thumbs": thumbs}
 
 
 def _neighbours(query: np.ndarray, pool: np.ndarray, mean, std, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -111,23 +111,15 @@ def main(argv: list[str] | None = None) -> dict:
             row["corr_neighbour_vs_true"] = float(np.corrcoef(near, truth)[0, 1])
         return row, idx, sim
 
-    results, shown, test_pred = {}, [], []
-    ds = SyntheticDataset(DATA, split="test")
-    for i in range(len(ds)):
-        s = ds[i]
-        left, right = as_uint8(s["left"]), as_uint8(s["right"])
-        test_pred.append(
-            window_hfov(calibrator, calibrator.predict(left, right).rig.fx, (left.shape[1], left.shape[0]))
-        )
-    results["synthetic test rigs (control)"], _, _ = summarise(test["features"], test["hfov"], np.array(test_pred))
+    results, shown = {}, []
+    test_pred = np.array([predicted_hfov(calibrator, left, right) for left, right in test["pairs"]])
+    results["synthetic test rigs (control)"], _, _ = summarise(test["features"], test["hfov"], test_pred)
     for real in real_sets(REAL):
         pairs = [(rgb(left), rgb(right)) for _, left, right in real["pairs"]]
         feats, thumbs = _features(calibrator, pairs)
         size = (pairs[0][0].shape[1], pairs[0][0].shape[0])
         truth = np.full(len(pairs), window_hfov(calibrator, real["truth"].fx, size))
-        pred = np.array(
-            [window_hfov(calibrator, calibrator.predict(left, right).rig.fx, size) for left, right in pairs]
-        )
+        pred = np.array([predicted_hfov(calibrator, left, right) for left, right in pairs])
         row, idx, sim = summarise(feats, truth, pred)
         results[real["name"]] = row
         labels = [f"{train['hfov'][j]:.0f} deg (sim {s:.2f})" for j, s in zip(idx[0, :SHOWN], sim[0, :SHOWN])]

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from ablation import DATA, REAL, ROOT, ensure_data
-from fov_sweep import diagnostic_parser, rgb, window_hfov, write_json
+from fov_sweep import diagnostic_parser, predicted_hfov, rgb, window_hfov, write_json
 from real_data import real_sets
 
 from stereocalib.datasets.sample import as_uint8
@@ -30,12 +30,7 @@ GRID = 7  # patch positions per axis: a quarter-size patch at strides of an eigh
 def occlusion_map(calibrator: Calibrator, left: np.ndarray, right: np.ndarray) -> tuple[float, np.ndarray]:
     """(untouched HFoV, (GRID, GRID) HFoV change [deg] with the patch at each place) of the network's window."""
     x0, y0, w, h = calibrator.crop_box((left.shape[1], left.shape[0]))
-    size = (left.shape[1], left.shape[0])
-
-    def hfov(a: np.ndarray, b: np.ndarray) -> float:
-        return window_hfov(calibrator, calibrator.predict(a, b).rig.fx, size)
-
-    base = hfov(left, right)
+    base = predicted_hfov(calibrator, left, right)
     pw, ph = w // 4, h // 4
     changes = np.zeros((GRID, GRID))
     fills = [im[y0 : y0 + h, x0 : x0 + w].reshape(-1, 3).mean(0).round().astype(np.uint8) for im in (left, right)]
@@ -47,7 +42,7 @@ def occlusion_map(calibrator: Calibrator, left: np.ndarray, right: np.ndarray) -
                 im = im.copy()
                 im[v : v + ph, u : u + pw] = fill
                 occluded.append(im)
-            changes[r, c] = hfov(*occluded) - base
+            changes[r, c] = predicted_hfov(calibrator, *occluded) - base
     return base, changes
 
 

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from fov_sweep import diagnostic_parser, window_hfov, write_json
+from fov_sweep import diagnostic_parser, predicted_hfov, write_json
 from real_data import KITTI_HEIGHT, ROOT
 
 from stereocalib.inference.calibrator import Calibrator
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> dict:
         for episode in range(args.frames):
             s = render_sample(name, SEED, episode * frames_per_episode + frames_per_episode // 2, size=SIZE)
             openness.append(float((s.disparity[: SIZE[1] // 2] <= 0.0).mean()))
-            hfov.append(window_hfov(calibrator, calibrator.predict(s.left, s.right).rig.fx, SIZE))
+            hfov.append(predicted_hfov(calibrator, s.left, s.right))
             images.append(s.left)
         openness, hfov = np.array(openness), np.array(hfov)
         order = np.argsort(openness)

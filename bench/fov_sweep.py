@@ -77,6 +77,11 @@ def window_hfov(calibrator: Calibrator, fx: float, size: tuple[int, int]) -> flo
     return math.degrees(float(fx_to_hfov(torch.tensor(float(fx)), w)))
 
 
+def predicted_hfov(calibrator: Calibrator, left: np.ndarray, right: np.ndarray) -> float:
+    """The network's HFoV (deg) of its window of a pair ((h, w, 3) uint8 RGB images)."""
+    return window_hfov(calibrator, calibrator.predict(left, right).rig.fx, (left.shape[1], left.shape[0]))
+
+
 def synthetic_pairs(root: Path) -> list[tuple[str, np.ndarray, np.ndarray, StereoRig]]:
     """Test pairs of the benchmark's driving-episodes dataset (empty if it was not generated here)."""
     if not (root / "meta.json").is_file():
