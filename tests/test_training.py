@@ -4,6 +4,7 @@ determinism, and `stereocalib evaluate`."""
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -267,9 +268,21 @@ def test_a_compact_checkpoint_resumes_on_a_fresh_run_folder(dataset, tmp_path):
         assert expanded[name].dtype == weight.dtype
         if weight.is_floating_point():
             torch.testing.assert_close(expanded[name], weight, rtol=1e-3, atol=1e-4)
-    resumed = train(config.replace(max_epochs=2), dataset, fresh, resume=True, progress=False)
+    expand_compact(tmp_path / "best.pt", fresh / "best.ckpt")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resumed = train(config.replace(max_epochs=2), dataset, fresh, resume=True, progress=False)
+    # The callbacks were moved to the fresh folder, so Lightning kept the first epoch's best score.
+    assert not [w for w in caught if "dirpath has changed" in str(w.message)]
     assert resumed["global_step"] == 2 * steps
-    assert torch.load(fresh / "last.ckpt", weights_only=False)["epoch"] == 1
+    state = torch.load(fresh / "last.ckpt", weights_only=False)
+    assert state["epoch"] == 1
+    best, first = (
+        next(s for k, s in ckpt["callbacks"].items() if k.startswith("ModelCheckpoint") and s["monitor"])
+        for ckpt in (state, full)
+    )
+    assert Path(best["best_model_path"]).parent == fresh.resolve()
+    assert float(best["best_model_score"]) <= float(first["best_model_score"])
 
 
 def test_training_is_deterministic_on_cpu(dataset, tmp_path):

@@ -87,8 +87,29 @@ def write_compact(src: str | os.PathLike, dst: str | os.PathLike, resumable: boo
 
 
 def expand_compact(src: str | os.PathLike, dst: str | os.PathLike) -> None:
-    """Turn a checkpoint written by :func:`write_compact` back into a float32 Lightning checkpoint at ``dst``."""
+    """Turn a checkpoint written by :func:`write_compact` back into a float32 Lightning checkpoint at ``dst``.
+
+    The checkpoint callbacks' folder and file paths are moved to ``dst``'s folder: Lightning drops the best score
+    of a checkpoint written in another folder, which would let the first resumed epoch count as the best."""
     ckpt = read_checkpoint(src)
     ckpt["state_dict"] = {k: v.float() if v.dtype == torch.float16 else v for k, v in ckpt["state_dict"].items()}
+    for state in ckpt.get("callbacks", {}).values():
+        if "dirpath" in state:
+            _relocate(state, os.path.realpath(os.path.dirname(os.path.abspath(dst))))
     with atomic_open(dst, "wb") as fh:
         torch.save(ckpt, fh)
+
+
+def _relocate(state: dict[str, Any], folder: str) -> None:
+    """Point a ModelCheckpoint callback state (its ``dirpath`` and the checkpoint paths under it) at ``folder``."""
+    old = state["dirpath"]
+
+    def moved(path: str) -> str:
+        return folder + path[len(old) :] if old and path.startswith(old + os.sep) else path
+
+    for key in ("best_model_path", "kth_best_model_path", "last_model_path"):
+        if isinstance(state.get(key), str):
+            state[key] = moved(state[key])
+    if isinstance(state.get("best_k_models"), dict):
+        state["best_k_models"] = {moved(path): score for path, score in state["best_k_models"].items()}
+    state["dirpath"] = folder
