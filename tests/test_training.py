@@ -76,6 +76,26 @@ def test_config_errors_name_the_key(tmp_path):
         TrainConfig.load(bad)
 
 
+def test_a_config_with_a_base_changes_only_its_own_keys(tmp_path):
+    builtin = TrainConfig.load("sn-baseline")
+    (tmp_path / "variant.yaml").write_text("base: sn-baseline\nmethod: variant\nlr: 5.0e-4\n")
+    (tmp_path / "deeper.yaml").write_text("base: variant.yaml\nhide: 0.25\n")  # a path beside the file
+    deeper = TrainConfig.load(tmp_path / "deeper.yaml")
+    assert deeper == builtin.replace(method="variant", lr=5e-4, hide=0.25)
+    (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
+    with pytest.raises(StereocalibError, match="cycle"):
+        TrainConfig.load(tmp_path / "loop.yaml")
+    (tmp_path / "missing.yaml").write_text("base: sn-cpl-x\n")
+    with pytest.raises(StereocalibError, match="sn-cpl-x: no such config"):
+        TrainConfig.load(tmp_path / "missing.yaml")
+
+
+def test_the_ablation_configs_are_their_base_plus_what_they_name():
+    for path in sorted((CONFIGS.parents[3] / "bench" / "ablation").glob("*.yaml")):
+        config, text = TrainConfig.load(path), path.read_text()
+        assert config.method == path.stem and "base: " in text, path
+
+
 def right_camera(rig: StereoRig) -> StereoRig:
     """The right camera of a rectified rig as a rig of its own (same intrinsics, at y_cam = -baseline)."""
     t = rig.translation() + rig.rotation() @ np.array([0.0, -rig.baseline, 0.0])

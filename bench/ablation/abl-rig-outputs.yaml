@@ -1,23 +1,4 @@
 # Ablation cell (bench/ablation.py): SN-Baseline predicting the 11 rig parameters only (no reference-pixel disparity, X, Y, Z).
+base: sn-baseline
 method: abl-rig-outputs
-arch: sn
-shared: false
-backbone: small
-pretrained: false
-loss: baseline
 outputs: rig
-points: 1             # CPL points per sample: 1 = the reference pixel; K > 1 adds K - 1 from the disparity map
-min_disparity: 0.01   # px, guard before dividing by a disparity
-input_size: [224, 112]
-batch_size: 16
-lr: 1.0e-3
-weight_decay: 0.0
-lr_schedule: onecycle    # constant = the paper's; one-cycle converges better in short CPU runs
-max_epochs: 30
-patience: 10           # early-stopping epochs on the validation split
-mirror: true
-recompute_bn: true
-bn_batches: 200
-seed: 0
-num_workers: 0
-cache: false

@@ -155,18 +155,35 @@ class TrainConfig:
 
     @classmethod
     def load(cls, path: str | PathLike) -> TrainConfig:
-        """Read a YAML config (a file, or a built-in config's name); unknown keys and bad values are errors."""
-        path = resolve_config(path)
-        try:
-            values = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as e:
-            raise StereocalibError(f"{path}: unreadable YAML ({e})") from None
-        if not isinstance(values, dict):
-            raise StereocalibError(f"{path}: expected a mapping of config keys")
+        """Read a YAML config (a file, or a built-in config's name); unknown keys and bad values are errors.
+
+        A ``base:`` key names another config (a built-in name, or a path relative to this file's folder) whose
+        values this file's keys override, so a variant lists only what it changes."""
+        values = _read_values(resolve_config(path), ())
         return cls.from_dict(values, str(path))
 
     def save(self, path: str | PathLike) -> None:
         atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+
+def _read_values(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
+    """A config file's keys merged over those of its ``base`` chain (``chain``: the files that led here)."""
+    if path.resolve() in chain:
+        raise StereocalibError(f"{path}: its base chain comes back to it; remove the cycle from the base keys")
+    try:
+        values = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError) as e:
+        raise StereocalibError(f"{path}: unreadable YAML ({e})") from None
+    if not isinstance(values, dict):
+        raise StereocalibError(f"{path}: expected a mapping of config keys")
+    base = values.pop("base", None)
+    if base is None:
+        return values
+    if not isinstance(base, str):
+        raise StereocalibError(f"{path}: base must name a config (a built-in name or a YAML path), got {base!r}")
+    local = path.parent / base
+    inherited = _read_values(local if local.is_file() else resolve_config(base), (*chain, path.resolve()))
+    return {**inherited, **values}
 
 
 def _coerce(kind: str, value: Any, where: str) -> Any:
