@@ -232,13 +232,19 @@ def rotation_angles_deg(rotvecs: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
 
 
+def _triangulate(intrinsics, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Points (N, 3) in the left optical frame [baselines] from left pixels (u, v) and disparities d [px]."""
+    fx, aspect, u0, v0 = intrinsics
+    return np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
+
+
 def project_pair(intrinsics, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
     """Predicted observations of points (u, v, d in frame i) in frames i and j: two (N, 4) arrays
     [u_left, v_left, u_right, v_right]. intrinsics: (fx, aspect, u0, v0); motions: (P, 6) rotation vector and
     translation [baselines] from frame i's optical frame to frame j's."""
     fx, aspect, u0, v0 = intrinsics
     u, v, d = points.T
-    X = np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
+    X = _triangulate(intrinsics, u, v, d)
     R = rotation_matrices(motions[:, :3])[pair_index]
     Xj = np.einsum("nab,nb->na", R, X) + motions[pair_index, 3:]
     z = np.where(np.abs(Xj[:, 2]) < 1e-9, 1e-9, Xj[:, 2])
@@ -468,8 +474,7 @@ def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
     (capped at 100 px^2 a point)."""
     fx, aspect, u0, v0 = intrinsics
     u, v = pair.first[:, 0], (pair.first[:, 1] + pair.first[:, 3]) / 2
-    d = pair.first[:, 0] - pair.first[:, 2]
-    X = np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
+    X = _triangulate(intrinsics, u, v, pair.first[:, 0] - pair.first[:, 2])
     K = np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]])
     seen = pair.second[:, :2].copy()
     # RANSAC (threshold 1 % of the image width: the prior intrinsics may be far off), then all points refined.
