@@ -14,10 +14,11 @@ Every step resumes where a stop left it, also on a fresh machine:
    machine) is rebuilt from those before ``--resume``, which then restarts Adam's moments: close to, not bit for
    bit like, an uninterrupted run (``stereocalib.training.checkpoint.write_compact``). On the same machine the run
    folder's own ``last.ckpt`` resumes exactly. A finished run keeps only ``best.pt``.
-3. Evaluation of ``best.ckpt`` on the benchmark's ``driving-episodes`` test split (the ablation table's columns)
-   and on the real sets, into ``bench/results/scale/<cell>/``. The real sets are also measured after every epoch
-   (``run/real_by_epoch.json`` and ``.png``, beside the training curves ``run/curves.png``; never trained on, and
-   not used to pick the checkpoint).
+3. Evaluation of ``best.ckpt`` on the shipped row's protocols (``driving-episodes``, ``cross-town``, ``synth-right``:
+   the test split of the benchmark's ``driving-episodes`` data; the ablation table's columns) and on the real sets,
+   into ``bench/results/scale/<cell>/<protocol>/``, with ``vs-shipped.md``: the run's network beside the shipped
+   one. The real sets are also measured after every epoch (``run/real_by_epoch.json`` and ``.png``, beside the
+   training curves ``run/curves.png``; never trained on, and not used to pick the checkpoint).
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ from ablation import DATA, REAL, REAL_COLUMNS, ROOT, WORK, ensure_data, real_err
 from fov_sweep import sweep_sets
 
 from stereocalib.atomic import atomic_write_text
-from stereocalib.benchmark.protocols import SIZES
+from stereocalib.benchmark.protocols import PROTOCOLS, SIZES
+from stereocalib.benchmark.runner import SHIPPED_PROTOCOLS
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.models.config import read_checkpoint
 from stereocalib.training.checkpoint import expand_compact, write_compact
@@ -184,8 +186,10 @@ def main() -> None:
              "--max-epochs", str(a.epochs), "--patience", str(a.patience or a.epochs),
              "--batch-size", str(a.batch_size), "--split", "episodes", "--seed", "0",
              "--backbone", a.backbone, "--input-size", a.input_size, "--quiet", *a.train_args.split()]  # fmt: skip
-    evaluate = ["evaluate", "--checkpoint", str((run / "best.ckpt").relative_to(ROOT)), "--data",
-                str(DATA.relative_to(ROOT)), "--split", "test", "--out", str(out.relative_to(ROOT))]  # fmt: skip
+    checkpoint, test = str((run / "best.ckpt").relative_to(ROOT)), str(DATA.relative_to(ROOT))
+    evaluate = {p: ["evaluate", "--checkpoint", checkpoint, "--data", test, "--split", "test",
+                    "--out", str((out / p).relative_to(ROOT)), *PROTOCOLS[p].eval_args]
+                for p in SHIPPED_PROTOCOLS}  # fmt: skip
     if not (kept / "done").exists():
         run.parent.mkdir(parents=True, exist_ok=True)
         _restore(run, kept)
@@ -197,15 +201,35 @@ def main() -> None:
         )
         _keep(run, kept, done=True)
     _restore(run, kept)
-    stereocalib_cli(evaluate, logs / f"{a.cell}.log")
+    for protocol, command in evaluate.items():
+        if not (out / protocol / "metrics.json").exists():
+            stereocalib_cli(command, logs / f"{a.cell}.log")
     record = {
         "cell": a.cell,
-        "commands": [" ".join(["stereocalib", *c]) for c in (gen, train, evaluate)],
-        "summary": summary(out),
+        "commands": [" ".join(["stereocalib", *c]) for c in (gen, train, *evaluate.values())],
+        "summary": {protocol: summary(out / protocol) for protocol in evaluate},
         "real": real_errors(run / "best.ckpt"),
     }
     atomic_write_text(out / "cell.json", json.dumps(record, indent=1) + "\n")
-    print(json.dumps(record["summary"], indent=1))
+    atomic_write_text(out / "vs-shipped.md", _versus_shipped(a.cell, record))
+    print((out / "vs-shipped.md").read_text())
+
+
+def _versus_shipped(cell: str, record: dict) -> str:
+    """A markdown table of the run's network beside the shipped one, on the shipped row's protocols (the shipped
+    row's committed evaluations, ``bench/results/<protocol>/shipped``) and on the real sets (measured now)."""
+    shipped = {p: summary(ROOT / "bench" / "results" / p / "shipped") for p in record["summary"]}
+    rows = {cell: (record["summary"], record["real"]), "shipped": (shipped, real_errors(None))}
+    head = ["network", "protocol", "fx NMAE", "HFoV median err [deg]", "HFoV within 5 deg", "baseline median [cm]",
+            "height median [cm]", *(f"{name} fx err [%]" for name in REAL_COLUMNS.values())]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, (protocols, real) in rows.items():
+        for i, (protocol, s) in enumerate(protocols.items()):
+            cells = [name, protocol, f"{s['fx_nmae']:.3f}", f"{s['hfov_median_deg']:.2f}", f"{s['hfov_within_5']:.2f}",
+                     f"{s['baseline_median_cm']:.1f}", f"{s['height_median_cm']:.1f}"]  # fmt: skip
+            cells += [f"{real[k]['fx']:.0f}" if i == 0 and k in real else "" for k in REAL_COLUMNS]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
