@@ -66,8 +66,3 @@ def assign_splits(protocol: str, seed: int, indices: Sequence[int], configs: Seq
             blocks[block] = _block_splits(seed, protocol, block)
         out.append(str(blocks[block][k % BLOCK]))
     return out
-
-
-def split_of(protocol: str, seed: int, index: int, config: int) -> str:
-    """The split of one pair (see :func:`assign_splits`)."""
-    return assign_splits(protocol, seed, [index], [config])[0]
