@@ -70,17 +70,18 @@ class TrainConfig:
     """
 
     method: str = "mn-cpl-a"
-    arch: str = "mn"
-    shared: bool = False
-    head: str = "mlp"
-    backbone: str = "small"
-    pretrained: bool = False
-    loss: str = "cpl-a"
-    outputs: str = "all"
-    probes: list[str] = dataclasses.field(default_factory=list)
+    # The network's keys, with ModelConfig's defaults (lists here: they are read from and written to YAML).
+    arch: str = ModelConfig.arch
+    shared: bool = ModelConfig.shared
+    head: str = ModelConfig.head
+    backbone: str = ModelConfig.backbone
+    pretrained: bool = ModelConfig.pretrained
+    loss: str = ModelConfig.loss
+    outputs: str = ModelConfig.outputs
+    probes: list[str] = dataclasses.field(default_factory=lambda: list(ModelConfig.probes))
     points: int = 1
-    min_disparity: float = 0.01
-    input_size: list[int] = dataclasses.field(default_factory=lambda: [224, 112])
+    min_disparity: float = ModelConfig.min_disparity
+    input_size: list[int] = dataclasses.field(default_factory=lambda: list(ModelConfig.input_size))
     batch_size: int = 16
     lr: float = 1e-3
     weight_decay: float = 0.0
