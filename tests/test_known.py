@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from stereocalib.assets import example_files
@@ -49,6 +49,8 @@ def test_parse_known_errors(text, message):
 
 
 @given(st.text(max_size=60))
+@example("0\n0=")  # a line break inside a name (found by hypothesis in CI-like runs)
+@example("fx\n=1,fx\n=2")
 def test_parse_known_never_crashes(text):
     try:
         known = parse_known(text)

@@ -63,11 +63,11 @@ def parse_known(text: str) -> dict[str, float]:
         try:
             number = float(value)
         except ValueError:
-            raise StereocalibError(f"--known: {key}={value.strip()!r} is not a number") from None
+            raise StereocalibError(f"--known: {item!r} is not a number (NAME=VALUE)") from None
         if ALIASES.get(key, key) in ANGLES:
             number = math.radians(number)
         if key in values:
-            raise StereocalibError(f"--known: {key} given twice")
+            raise StereocalibError(f"--known: {key!r} given twice")
         values[key] = number
     if not values:
         raise StereocalibError(f"--known {text!r}: no NAME=VALUE pair")
