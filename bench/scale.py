@@ -113,12 +113,16 @@ def _plot_real(rows: list[dict], out: Path) -> None:
     from stereocalib.evaluation.plots import save_figure
 
     epochs = [row["epochs"] for row in rows]
+    colour = {key: f"C{i}" for i, key in enumerate(REAL_COLUMNS)}  # one colour a real set in both panels
     fig, (ax_fx, ax_slope) = plt.subplots(1, 2, figsize=(10, 3.6))
     for key, label in REAL_COLUMNS.items():
-        ax_fx.plot(epochs, [row.get(key, {}).get("fx", np.nan) for row in rows], marker="o", ms=3, label=label)
+        fx = [row.get(key, {}).get("fx", np.nan) for row in rows]
+        ax_fx.plot(epochs, fx, marker="o", ms=3, label=label, color=colour[key])
     for name in rows[-1]["fov_sweep"]:
         slopes = [row["fov_sweep"].get(name, {}).get("slope", np.nan) for row in rows]
-        ax_slope.plot(epochs, slopes, marker="o", ms=3, label=name.split(" (")[0], lw=2.5 if name == "synthetic" else 1)
+        real = next((colour[key] for key in REAL_COLUMNS if name.startswith(key)), "black")
+        ax_slope.plot(epochs, slopes, marker="o", ms=3, label=name.split(" (")[0], color=real,
+                      lw=2.5 if name == "synthetic" else 1)  # fmt: skip
     ax_fx.axhline(15, color="grey", ls=":", lw=1, label="goal 15 %")
     ax_fx.set(xlabel="epochs trained", ylabel="median |fx error| [%]", title="real sets (never trained on)")
     ax_slope.axhline(1, color="grey", ls=":", lw=1)
