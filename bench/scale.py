@@ -17,8 +17,9 @@ Every step resumes where a stop left it, also on a fresh machine:
 3. Evaluation of ``best.ckpt`` on the shipped row's protocols (``driving-episodes``, ``cross-town``, ``synth-right``:
    the test split of the benchmark's ``driving-episodes`` data; the ablation table's columns) and on the real sets,
    into ``bench/results/scale/<cell>/<protocol>/``, with ``vs-shipped.md``: the run's network beside the shipped
-   one. The real sets are also measured after every epoch (``run/real_by_epoch.json`` and ``.png``, beside the
-   training curves ``run/curves.png``; never trained on, and not used to pick the checkpoint).
+   one. The real sets are also measured after every ``--real-every``-th epoch and the last (``run/real_by_epoch.json``
+   and ``.png``, beside the training curves ``run/curves.png``; never trained on, and not used to pick the
+   checkpoint). On the 2-core CPU the check competes with the training: about 3.5 of an 11-minute epoch.
 """
 
 from __future__ import annotations
@@ -87,14 +88,14 @@ def _restore(run: Path, kept: Path) -> None:
     print(f"restored {run.relative_to(ROOT)} from {kept.relative_to(ROOT)}", flush=True)
 
 
-def _record_real(run: Path, kept: Path) -> None:
-    """Add the real-set errors of ``last.ckpt``'s network (one row per finished epoch) to kept/real_by_epoch.json:
-    how the real-image error moves while the synthetic error falls, with the zoom sweep's slopes
-    (``bench/fov_sweep.py``: does the network read the field of view of real images)."""
+def _record_real(run: Path, kept: Path, every: int, total: int) -> None:
+    """Add the real-set errors of ``last.ckpt``'s network (a row after every ``every``-th of ``total`` epochs and
+    after the last) to kept/real_by_epoch.json: how the real-image error moves while the synthetic error falls, with
+    the zoom sweep's slopes (``bench/fov_sweep.py``: does the network read the field of view of real images)."""
     path = kept / "real_by_epoch.json"
     rows = json.loads(path.read_text()) if path.exists() else []
     epochs = int(read_checkpoint(run / "last.ckpt")["epoch"]) + 1
-    if any(row["epochs"] == epochs for row in rows):
+    if (epochs % every and epochs != total) or any(row["epochs"] == epochs for row in rows):
         return
     errors = real_errors(run / "last.ckpt")
     if errors:
@@ -133,8 +134,9 @@ def _plot_real(rows: list[dict], out: Path) -> None:
     save_figure(fig, out, dpi=100)
 
 
-def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
-    """Run ``stereocalib train`` while a watcher keeps every new last.ckpt."""
+def _train(args: list[str], run: Path, kept: Path, log: Path, real_every: int, epochs: int) -> None:
+    """Run ``stereocalib train`` while a watcher keeps every new last.ckpt (and records the real sets, see
+    ``_record_real``)."""
     stop = threading.Event()
 
     def watch() -> None:
@@ -146,7 +148,7 @@ def _train(args: list[str], run: Path, kept: Path, log: Path) -> None:
                 time.sleep(2)  # the trainer writes best.ckpt beside it
                 _keep(run, kept)
                 if stamp is not None:
-                    _record_real(run, kept)
+                    _record_real(run, kept, real_every, epochs)
                 seen = stamp
 
     watcher = threading.Thread(target=watch, daemon=True)
@@ -171,6 +173,7 @@ def main() -> None:
     ap.add_argument("--input-size", default="128x64")
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
+    ap.add_argument("--real-every", type=int, default=1, help="measure the real sets after every K-th epoch")
     ap.add_argument("--train-args", default="", help="more `stereocalib train` options, e.g. '--accelerator gpu'")
     a = ap.parse_args()
 
@@ -199,7 +202,8 @@ def main() -> None:
         _restore(run, kept)
         t0 = time.time()
         print(f"[{a.cell}] training, log {(logs / a.cell).relative_to(ROOT)}.log", flush=True)
-        _train(train + (["--resume"] if (run / "last.ckpt").exists() else []), run, kept, logs / f"{a.cell}.log")
+        resume = ["--resume"] if (run / "last.ckpt").exists() else []
+        _train(train + resume, run, kept, logs / f"{a.cell}.log", max(1, a.real_every), a.epochs)
         atomic_write_text(
             kept / "done", f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n"
         )
