@@ -19,7 +19,7 @@ Every step resumes where a stop left it, also on a fresh machine:
    into ``bench/results/scale/<cell>/<protocol>/``, with ``vs-shipped.md``: the run's network beside the shipped
    one. The real sets are also measured after every ``--real-every``-th epoch and the last (``run/real_by_epoch.json``
    and ``.png``, beside the training curves ``run/curves.png``; never trained on, and not used to pick the
-   checkpoint). On the 2-core CPU the check competes with the training: about 3.5 of an 11-minute epoch.
+   checkpoint). On a 2-core CPU the check runs beside the training and competes with it for the cores.
 """
 
 from __future__ import annotations
@@ -159,6 +159,7 @@ def _train(args: list[str], run: Path, kept: Path, log: Path, real_every: int, e
         stop.set()
         watcher.join()
         _keep(run, kept)
+    _record_real(run, kept, real_every, epochs)  # the last epoch, if the trainer ended before the watcher saw it
 
 
 def main() -> None:
