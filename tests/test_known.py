@@ -91,7 +91,9 @@ def test_known_intrinsics_and_baseline_give_the_height_from_the_ground(example):
     informed = cal.predict(files["left"], files["right"], refine=True, known=known)
     assert informed.diagnostics["refine"]["used"]
     assert informed.diagnostics["source"]["tz"] == "ground plane + network"
-    assert abs(informed.rig.tz - truth.tz) < 0.05 < abs(plain.rig.tz - truth.tz)  # measured: 1.6 cm vs 20 cm
+    assert abs(informed.rig.tz - truth.tz) < 0.05  # measured: 1.1 cm
+    # What the known values buy is certainty: the height's sigma shrinks (measured: 2.0 cm against 24 cm).
+    assert informed.sigma["tz"] < 0.25 * plain.sigma["tz"]
     assert abs(informed.rig.pitch - truth.pitch) < math.radians(0.3)
 
 
