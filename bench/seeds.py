@@ -33,7 +33,10 @@ BENCHMARK = ROOT / "bench" / "results" / "driving-episodes"
 #: Deep-Homo, and hybrid (sn-cpl-a refined by geometry).
 METHODS = ("sn-cpl-a", "mn-cpl-a", "deep-homo", "hybrid")
 #: Headline rows whose seeds are ablation cells: row name -> ablation cell (seed K > 0: ``<cell>-seed<K>``).
-FROM_ABLATION = {"shipped (abl-pretrained)": "abl-pretrained", "sn-baseline (ablation reference)": "sn-baseline"}
+FROM_ABLATION = {
+    "abl-pretrained (the shipped recipe)": "abl-pretrained",
+    "sn-baseline (ablation reference)": "sn-baseline",
+}
 #: Table columns: key of :func:`summary` (or of the metrics' medians) -> header and digits.
 COLUMNS = {
     "fx_nmae": ("fx NMAE", 3),
@@ -119,8 +122,10 @@ def write_table(methods: list[str]) -> Path:
         "600 test pairs of 50 rigs never seen in training) with the training seeds listed; mean +- sample std over "
         "them. Seed 0 is the benchmark's cell; `hybrid` refines the same seed's `sn-cpl-a`. The first two rows are "
         "`bench/ablation.py` cells (the same data and test rigs): the shipped model's "
-        "recipe (its seed 0 is the shipped network) and the ablation's `sn-baseline` reference. Run size `full` "
-        "(input 128x64, batch 32, 12 epochs; backbone `small`, EfficientNet-Lite0 for the shipped row). Real columns: "
+        "recipe on 4,800 training pairs for 12 epochs (seed 0 was shipped before the scale run; the shipped network, "
+        "that recipe on 24,000 pairs for 40 epochs, has one seed: the `shipped` row of `driving-episodes`) and the "
+        "ablation's `sn-baseline` reference. Run size `full` (input 128x64, batch 32, 12 epochs; backbone `small`, "
+        "EfficientNet-Lite0 for `abl-pretrained`). Real columns: "
         "median |fx error| of the network alone on each real set (`bench/ablation.py`'s sets), over the seeds "
         "whose network this machine holds (`<seed>/.../real.json`).\n",
         "| method | seeds | " + " | ".join(h for h, _ in COLUMNS.values()) + " |",
