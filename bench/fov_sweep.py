@@ -66,9 +66,9 @@ def diagnostic_parser(doc: str) -> argparse.ArgumentParser:
 
 
 def write_json(folder: Path, name: str, record: dict) -> None:
-    """Write ``folder/<name>.json`` atomically, making the folder if needed."""
+    """Write ``folder/<name>.json`` atomically, making the folder if needed; a NaN in ``record`` is an error."""
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(folder / f"{name}.json", json.dumps(record, indent=1) + "\n")
+    atomic_write_text(folder / f"{name}.json", json.dumps(record, indent=1, allow_nan=False) + "\n")
 
 
 def window_hfov(calibrator: Calibrator, fx: float, size: tuple[int, int]) -> float:
