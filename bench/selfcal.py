@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from stereocalib.atomic import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "data" / "real"
 FRAMES = 24
@@ -195,8 +197,8 @@ def main() -> int:
 
     rows = [json.loads(line) for line in log.read_text().splitlines()]
     summary = summarise(rows)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (args.out / "summary.md").write_text(markdown(summary, args.machine))
+    atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    atomic_write_text(args.out / "summary.md", markdown(summary, args.machine))
     print(markdown(summary, args.machine))
     return 0
 
