@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
             "neighbour_hfov_abs_error_deg_median": float(np.median(np.abs(near - truth))),
             "similarity_median": float(np.median(sim)),
         }
-        if np.std(truth) > 0:  # a real set has one camera: no correlation to speak of
+        if np.std(truth) > 1e-3:  # a real set has one camera (its HFoVs differ by rounding): no correlation
             row["corr_neighbour_vs_true"] = float(np.corrcoef(near, truth)[0, 1])
         return row, idx, sim
 
