@@ -15,8 +15,9 @@ parameter) truths within 1 and 2 of the claimed sigmas, per parameter, for the `
 Domain term (``--store-domain``): the real-image part of the uncertainty. From the ``network`` row, per parameter
 with a truth (fx, fy, u0, v0, baseline, tz, pitch): the scale-free errors' mean square in each set, averaged over
 the sets (so the 11 KITTI-06 frames count as one set, like the single Middlebury pairs), less the mean square of the
-synthetic validation sigma; its root is stored in ``src/stereocalib/weights/model.json`` (``uncertainty``,
-``domain_sigma_scale_free``). The coverage that term gives on a set it was not fitted on (leave one set out) is
+synthetic validation sigma (a principal point outside its image, artroom2's u0 = -133 px, is left out of the
+fit); its root is stored in ``src/stereocalib/weights/model.json`` (``uncertainty``, ``domain_sigma_scale_free``).
+The coverage that term gives on a set it was not fitted on (leave one set out) is
 reported beside the in-sample one. These sets decide an uncertainty scale, never a network weight. Coverage is
 counted in the quantities the sigma is defined in (log fx, u0 / W, metres, radians; see :func:`z_scores`).
 
@@ -193,13 +194,21 @@ def scale_free_errors(result, truth: StereoRig) -> dict[str, float]:
     return out
 
 
+def cropped_principal_point(result, truth: StereoRig) -> set[str]:
+    """``u0`` / ``v0`` where the true principal point lies outside the image (a crop of a larger frame, such as
+    Middlebury 2021's): no image shows that, so it is no measure of the network's real-image error."""
+    w, h = result.image_size
+    return {name for name, size in (("u0", w), ("v0", h)) if not 0 <= getattr(truth, name) <= size}
+
+
 def fit_domain(rows: list[tuple[str, dict, tuple]], cal) -> dict[str, float]:
-    """The domain sigma per parameter (scale-free): set-averaged mean square error less the validation variance."""
+    """The domain sigma per parameter (scale-free): set-averaged mean square error less the validation variance.
+    A principal point outside its image (:func:`cropped_principal_point`) is left out of the fit, not the coverage."""
     out = {}
     for name in DOMAIN_PARAMS:
         per_set = {}
-        for set_name, errors_, _ in rows:
-            if math.isfinite(errors_[name]):
+        for set_name, errors_, (result, truth) in rows:
+            if math.isfinite(errors_[name]) and name not in cropped_principal_point(result, truth):
                 per_set.setdefault(set_name, []).append(errors_[name] ** 2)
         if not per_set:
             continue

@@ -13,6 +13,7 @@ the baseline given as known (so the height is metric). Results are written per s
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -159,8 +160,8 @@ def main() -> int:
     from stereocalib.inference.calibrator import META, SHIPPED_DIR, Calibrator
 
     calibrator = Calibrator.load()
-    # The prior's identity: results of another shipped model are not resumed but redone.
-    model = json.loads((SHIPPED_DIR / META).read_text())["weights"]["sha256"]
+    # The prior's identity (its weights and its sigmas): results of another prior are not resumed but redone.
+    model = hashlib.sha256((SHIPPED_DIR / META).read_bytes()).hexdigest()
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / "sequences.jsonl"
     logged = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
