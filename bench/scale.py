@@ -1,6 +1,9 @@
 """Issue 17's scale run: one network on tens of thousands of pairs for >= 40 epochs, resumable across sessions.
 
 Run: ``python bench/scale.py [--cell NAME] [--config C] [--preset driving|varied] [--pairs 30000] [--epochs 40]``.
+``--protocol cvgl-frames`` instead trains on that benchmark protocol's own dataset (the paper's protocol, issue 33:
+``bench/work/data/cvgl-frames-full``, its frames split), evaluates on its test split into
+``bench/results/scale/<cell>/cvgl-frames/`` and skips the real sets and the driving comparison.
 Every step resumes where a stop left it, also on a fresh machine:
 
 1. The training data: ``stereocalib generate`` of ``--pairs`` pairs (224x112, seed 0, episodes split) into
@@ -38,7 +41,7 @@ from fov_sweep import sweep_sets
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.benchmark.protocols import PROTOCOLS, SIZES
-from stereocalib.benchmark.runner import SHIPPED_PROTOCOLS
+from stereocalib.benchmark.runner import SHIPPED_PROTOCOLS, BenchmarkRunner
 from stereocalib.inference.calibrator import Calibrator
 from stereocalib.models.config import read_checkpoint
 from stereocalib.training.checkpoint import expand_compact, write_compact
@@ -134,9 +137,9 @@ def _plot_real(rows: list[dict], out: Path) -> None:
     save_figure(fig, out, dpi=100)
 
 
-def _train(args: list[str], run: Path, kept: Path, log: Path, real_every: int, epochs: int) -> None:
-    """Run ``stereocalib train`` while a watcher keeps every new last.ckpt (and records the real sets, see
-    ``_record_real``)."""
+def _train(args: list[str], run: Path, kept: Path, log: Path, real_every: int, epochs: int, real: bool = True) -> None:
+    """Run ``stereocalib train`` while a watcher keeps every new last.ckpt (and, with ``real``, records the real
+    sets, see ``_record_real``)."""
     stop = threading.Event()
 
     def watch() -> None:
@@ -147,7 +150,7 @@ def _train(args: list[str], run: Path, kept: Path, log: Path, real_every: int, e
             if stamp != seen:
                 time.sleep(2)  # the trainer writes best.ckpt beside it
                 _keep(run, kept)
-                if stamp is not None:
+                if stamp is not None and real:
                     _record_real(run, kept, real_every, epochs)
                 seen = stamp
 
@@ -159,7 +162,8 @@ def _train(args: list[str], run: Path, kept: Path, log: Path, real_every: int, e
         stop.set()
         watcher.join()
         _keep(run, kept)
-    _record_real(run, kept, real_every, epochs)  # the last epoch, if the trainer ended before the watcher saw it
+    if real:
+        _record_real(run, kept, real_every, epochs)  # the last epoch, if the trainer ended before the watcher saw it
 
 
 def main() -> None:
@@ -176,35 +180,46 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="rendering processes")
     ap.add_argument("--real-every", type=int, default=1, help="measure the real sets after every K-th epoch")
     ap.add_argument("--train-args", default="", help="more `stereocalib train` options, e.g. '--accelerator gpu'")
+    ap.add_argument("--protocol", help="train and test on this benchmark protocol's dataset (e.g. cvgl-frames)")
     a = ap.parse_args()
 
     full = SIZES["full"]
-    data = WORK / "data" / f"{a.preset}-episodes-{a.pairs}"
-    gen = ["generate", "--preset", a.preset, "--pairs", str(a.pairs), "--size", full.size["driving"], "--seed", "0",
-           "--split", "episodes", "--workers", str(a.workers), "--out", str(data.relative_to(ROOT)),
-           "--quiet"]  # fmt: skip
     logs = WORK / "logs"
-    print(f"[{a.cell}] data {data.relative_to(ROOT)}", flush=True)
-    stereocalib_cli(gen, logs / f"generate-{data.name}.log")
-    ensure_data("driving")
+    if a.protocol:
+        protocol = PROTOCOLS[a.protocol]
+        runner = BenchmarkRunner(
+            full, ROOT / "bench" / "results", WORK, ROOT / "bench" / "ablation", workers=a.workers, log=print
+        )
+        data = runner.dataset(protocol)
+        gen = ["benchmark's own generate step for", a.protocol]
+        split, test, protocols = protocol.split, data, (a.protocol,)
+    else:
+        data = WORK / "data" / f"{a.preset}-episodes-{a.pairs}"
+        gen = ["generate", "--preset", a.preset, "--pairs", str(a.pairs), "--size", full.size["driving"], "--seed",
+               "0", "--split", "episodes", "--workers", str(a.workers), "--out", str(data.relative_to(ROOT)),
+               "--quiet"]  # fmt: skip
+        print(f"[{a.cell}] data {data.relative_to(ROOT)}", flush=True)
+        stereocalib_cli(gen, logs / f"generate-{data.name}.log")
+        ensure_data("driving")
+        split, test, protocols = "episodes", DATA, SHIPPED_PROTOCOLS
 
     run, out = WORK / "scale" / a.cell, RESULTS / a.cell
     kept = out / "run"
     train = ["train", "--config", a.config, "--data", str(data.relative_to(ROOT)), "--out", str(run.relative_to(ROOT)),
              "--max-epochs", str(a.epochs), "--patience", str(a.patience or a.epochs),
-             "--batch-size", str(a.batch_size), "--split", "episodes", "--seed", "0",
+             "--batch-size", str(a.batch_size), "--split", split, "--seed", "0",
              "--backbone", a.backbone, "--input-size", a.input_size, "--quiet", *a.train_args.split()]  # fmt: skip
-    checkpoint, test = str((run / "best.ckpt").relative_to(ROOT)), str(DATA.relative_to(ROOT))
+    checkpoint, test = str((run / "best.ckpt").relative_to(ROOT)), str(test.relative_to(ROOT))
     evaluate = {p: ["evaluate", "--checkpoint", checkpoint, "--data", test, "--split", "test",
                     "--out", str((out / p).relative_to(ROOT)), *PROTOCOLS[p].eval_args]
-                for p in SHIPPED_PROTOCOLS}  # fmt: skip
+                for p in protocols}  # fmt: skip
     if not (kept / "done").exists():
         run.parent.mkdir(parents=True, exist_ok=True)
         _restore(run, kept)
         t0 = time.time()
         print(f"[{a.cell}] training, log {(logs / a.cell).relative_to(ROOT)}.log", flush=True)
         resume = ["--resume"] if (run / "last.ckpt").exists() else []
-        _train(train + resume, run, kept, logs / f"{a.cell}.log", max(1, a.real_every), a.epochs)
+        _train(train + resume, run, kept, logs / f"{a.cell}.log", max(1, a.real_every), a.epochs, a.protocol is None)
         atomic_write_text(
             kept / "done", f"{time.strftime('%Y-%m-%d %H:%M:%S')} (this session {time.time() - t0:.0f} s)\n"
         )
@@ -217,9 +232,11 @@ def main() -> None:
         "cell": a.cell,
         "commands": [" ".join(["stereocalib", *c]) for c in (gen, train, *evaluate.values())],
         "summary": {protocol: summary(out / protocol) for protocol in evaluate},
-        "real": real_errors(run / "best.ckpt"),
+        "real": real_errors(run / "best.ckpt") if a.protocol is None else {},
     }
     atomic_write_text(out / "cell.json", json.dumps(record, indent=1) + "\n")
+    if a.protocol:
+        return
     atomic_write_text(out / "vs-shipped.md", _versus_shipped(a.cell, record))
     print((out / "vs-shipped.md").read_text())
 
