@@ -10,7 +10,10 @@ The same work is the API endpoint ``/calibrate`` (left image, right image, known
 JSON of :meth:`Calibration.to_json`, refined by the ground plane)::
 
     from gradio_client import Client, handle_file
-    Client("http://127.0.0.1:7860/").predict(handle_file("l.png"), handle_file("r.png"), "", api_name="/calibrate")
+    Client("http://127.0.0.1:7860/").predict(handle_file("l.png"), handle_file("r.png"), api_name="/calibrate")
+
+The known values are optional (default none; e.g. ``"fx=721.5,baseline=0.54"`` as a third argument; ``doffs=..``
+shifts the right image as in ``predict --known``).
 
 User errors (not an image, too large, sizes differ, bad known values) come back as a ``gr.Error`` holding the
 :class:`StereocalibError`'s one line; the server keeps serving. One :class:`Calibrator` serves every request.
@@ -125,13 +128,18 @@ def _user_error(e: StereocalibError) -> gr.Error:
 
 
 def run_calibration(left: Any, right: Any, known_text: str | None = "", refine: bool = True, calibrator=None):
-    """The pair's :class:`Calibration` and the decoded left and right images; user errors raise gr.Error."""
+    """The pair's :class:`Calibration` and the decoded left and right images (the right one shifted by a known
+    ``doffs``, px); user errors raise gr.Error."""
+    from stereocalib.core.images import equalised_principal_points
+    from stereocalib.inference.known import split_doffs
+
     try:
-        known = parse_known_text(known_text)
+        known, doffs = split_doffs(parse_known_text(known_text))
         a, b = read_inputs(left, right)
         calibrator = calibrator or shared_calibrator()
         with _predict_lock:
-            result = calibrator.predict(a, b, refine=bool(refine), known=known)
+            result = calibrator.predict(a, b, refine=bool(refine), known=known, doffs=doffs)
+        b = equalised_principal_points(b, doffs)  # the picture sees the pair the calibration saw
     except StereocalibError as e:
         raise _user_error(e) from None
     return result, a, b
@@ -265,7 +273,7 @@ def build_app(calibrator=None) -> gr.Blocks:
     def page(left, right, known_text, refine, format):
         return calibrate_page(left, right, known_text, refine, format, calibrator=calibrator)
 
-    def api(left, right, known_text):
+    def api(left, right, known_text=""):  # known values are optional: predict(left, right, api_name="/calibrate")
         return calibrate(left, right, known_text, calibrator=calibrator)
 
     def load_example(request: gr.Request):
@@ -292,6 +300,7 @@ def build_app(calibrator=None) -> gr.Blocks:
         with gr.Row():
             with gr.Column(scale=2):
                 known_in = gr.Textbox(
+                    value="",  # the API's default: /calibrate takes the known values as an optional argument
                     label="known values (optional)",
                     placeholder="fx=721.5,fy=721.5,u0=609.6,v0=172.9,baseline=0.5327",
                 )

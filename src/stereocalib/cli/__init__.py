@@ -18,8 +18,26 @@ from stereocalib.errors import StereocalibError
 SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export", "serve")
 
 
+class StoreOnce(argparse._StoreAction):
+    """argparse's plain ``store``, but an option given twice is an error instead of the last one silently winning
+    (``--out a --out b``); options meant to repeat say so with ``action="append"``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = namespace.__dict__.setdefault("_options_given", set())
+        if self.dest in given:
+            parser.error(f"{'/'.join(self.option_strings)} given twice; give it once")
+        given.add(self.dest)
+        super().__call__(parser, namespace, values, option_string)
+
+
 class OneLineParser(argparse.ArgumentParser):
-    """argparse with the project's error style: one line on stderr naming the command, exit code 2."""
+    """argparse with the project's error style: one line on stderr naming the command, exit code 2; an option
+    given twice is refused (:class:`StoreOnce`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.register("action", None, StoreOnce)
+        self.register("action", "store", StoreOnce)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)\n")

@@ -50,7 +50,11 @@ def register(sub) -> None:
     p.add_argument(
         "--format", choices=FORMATS, default="cityscapes", help="calibration file format (default cityscapes)"
     )
-    p.add_argument("--out", help="write the calibration to this file (atomically) in --format")
+    p.add_argument(
+        "--out",
+        help="write the calibration to this file (atomically) in --format; ros and colmap: a folder (an existing "
+        "one or a name without a suffix) gets left.yaml + right.yaml / cameras.txt + rig_config.json",
+    )
     p.add_argument(
         "--json",
         action="store_true",
@@ -71,13 +75,17 @@ def register(sub) -> None:
     p.add_argument(
         "--known",
         metavar="NAME=VALUE,...",
+        action="append",
         help="what you already know, e.g. fx=721.5,fy=721.5,u0=609.6,v0=172.9,baseline=0.5327 (px, m, degrees; "
-        "height = tz): returned exactly with sigma 0 and used by the geometry, which then runs by default",
+        "doffs = the right camera's principal-point offset cx1 - cx0 in px, as in Middlebury calib.txt; "
+        "height = tz; fx alone means fy = fx): returned exactly with sigma 0 and used by the geometry, which then "
+        "runs by default; may be repeated (--known fx=721.5 --known baseline=0.54)",
     )
     p.add_argument(
         "--calib",
         metavar="FILE",
-        help="take the known values from a calibration file (Cityscapes JSON, KITTI calib, OpenCV YAML, COLMAP)",
+        help="take the known values from a calibration file (Cityscapes JSON, KITTI calib, OpenCV YAML, COLMAP "
+        "cameras.txt or folder, ROS, Kalibr, Middlebury calib.txt with its doffs)",
     )
     p.add_argument(
         "--no-refine", action="store_true", help="with --known/--calib: the network and the known values only"
@@ -204,16 +212,22 @@ def run(args) -> int:
                          ("--cloud", args.cloud)):  # fmt: skip
         if path is None or (option == "--out" and args.format == "ros"):  # ros: a folder of left/right.yaml
             continue
+        if option == "--out" and args.format == "colmap":  # a folder gets cameras.txt and rig_config.json
+            from stereocalib.io.colmap import targets
+
+            for target in filter(None, targets(path)):
+                check_writable(target)
+            continue
         check_writable(Path(path))  # before any work: a bad output path is a one-line error, not a late one
 
-    from stereocalib.inference.known import known_from_file, merge_known, parse_known
+    from stereocalib.inference.known import known_from_file, merge_known, parse_known, split_doffs
 
     sources = []
     if args.calib:
         sources.append((f"--calib {args.calib}", known_from_file(args.calib)))
-    if args.known:
-        sources.append(("--known", parse_known(args.known)))
-    known = merge_known(*sources)
+    for text in args.known or ():
+        sources.append((f"--known {text}", parse_known(text)))
+    known, doffs = split_doffs(merge_known(*sources))  # doffs: the right principal point's offset, px
     refine = (args.refine or bool(known)) and not args.no_refine
 
     # Input errors first: they need no model.
@@ -223,6 +237,13 @@ def run(args) -> int:
     else:
         left, right = read_pair(args.left, args.right)
         what = f"{args.left} and {args.right}"
+
+    if args.strict and known:  # a unit mistake is a user error under --strict, before any work
+        from stereocalib.inference.known import implied_known, unit_warnings
+
+        width = left.shape[1] if not sequence else read_pair(str(pairs[0][1]), str(pairs[0][2]))[0].shape[1]
+        for warning in unit_warnings(implied_known(known)[0], width):
+            raise StereocalibError(f"--strict: {warning}")
 
     from stereocalib.inference.calibrator import Calibrator
 
@@ -242,6 +263,7 @@ def run(args) -> int:
             square_pixels=args.square_pixels,
             centred=args.centred,
             self_calibrate=not args.no_self_calibration,
+            doffs=doffs,
         )
         skipped = sum(f.calibration is None for f in frames)
         what += f" ({len(frames) - skipped} used, {skipped} skipped)"
@@ -249,7 +271,13 @@ def run(args) -> int:
             atomic_write_text(args.per_frame, per_frame_csv(frames))
     else:
         result = calibrator.predict(
-            left, right, refine=refine, known=known, square_pixels=args.square_pixels, centred=args.centred
+            left,
+            right,
+            refine=refine,
+            known=known,
+            square_pixels=args.square_pixels,
+            centred=args.centred,
+            doffs=doffs,
         )
 
     w, h = result.image_size
@@ -270,7 +298,9 @@ def run(args) -> int:
         for warning in result.warnings:
             print(f"stereocalib predict: warning: {warning}", file=sys.stderr)
     if args.viz or args.cloud:
-        write_pictures(left, right, result, args.viz, args.cloud)
+        from stereocalib.core.images import equalised_principal_points
+
+        write_pictures(left, equalised_principal_points(right, doffs), result, args.viz, args.cloud)
     if args.strict and result.warnings:
         print(f"stereocalib predict: --strict: {len(result.warnings)} warning(s); exit code 3", file=sys.stderr)
         return 3

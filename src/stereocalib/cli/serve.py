@@ -7,8 +7,9 @@ Examples::
 
 The page takes a left and a right image (or the bundled example), optional known values and whether to refine
 with the ground plane, and shows the parameters with their 1-sigma, the warnings and a download of the calibration
-file. The same calibration is the API endpoint ``/calibrate`` (gradio_client: ``Client(url).predict(left, right,
-known, api_name="/calibrate")`` -> the calibration JSON). Open ``/?example`` to start with the example calibrated.
+file. The same calibration is the API endpoint ``/calibrate`` (gradio_client: ``Client(url).predict(
+handle_file(left), handle_file(right), api_name="/calibrate")``, the known-values text an optional third argument
+-> the calibration JSON). Open ``/?example`` to start with the example calibrated.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ align_corners=False)``), so pixel centres stay at integer coordinates (docs/desi
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -121,6 +122,33 @@ def check_pair(left: np.ndarray, right: np.ndarray, what: str = "left and right 
     check_size((w, h), what)
     if min(h, w) < MIN_SIDE:
         raise StereocalibError(f"{what}: image of {w}x{h} px is too small (need at least {MIN_SIDE} px a side)")
+
+
+def equalised_principal_points(right: np.ndarray, doffs: float) -> np.ndarray:
+    """The right image of a pair whose right principal point sits ``doffs`` px right of the left one (Middlebury's
+    ``doffs`` = cx1 - cx0), shifted left by ``doffs`` px so both principal points coincide: every disparity
+    becomes d + doffs and depth = fx * baseline / disparity holds (docs/design.md section 1.5).
+
+    ``right``: (H, W, 3) uint8 RGB; sub-pixel bilinear shift, border replicated; ``doffs == 0`` returns it as is.
+    A non-finite doffs, or one not smaller than the width, is a one-line StereocalibError.
+    """
+    doffs = float(doffs)
+    if doffs == 0.0:
+        return right
+    width = right.shape[1]
+    if not math.isfinite(doffs) or abs(doffs) >= width:
+        raise StereocalibError(
+            f"doffs={doffs:g} px: the right camera's principal-point offset must be finite and smaller than the "
+            f"image width ({width} px)"
+        )
+    import cv2
+
+    shift = np.array([[1.0, 0.0, -doffs], [0.0, 1.0, 0.0]])  # dst(u, v) = src(u + doffs, v)
+    size = (width, right.shape[0])
+    out = cv2.warpAffine(
+        np.ascontiguousarray(right), shift, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    return out.reshape(right.shape)
 
 
 #: Sub-pixel steps per pixel of 16-bit disparity PNGs (KITTI, Cityscapes and our synthetic datasets alike).

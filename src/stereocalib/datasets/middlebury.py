@@ -3,9 +3,10 @@
 Also MiddEval3 (``trainingQ/<scene>/``, ground truth named ``disp0GT.pfm``).
 
 ``calib.txt`` lines ``cam0=[f 0 cx0; 0 f cy; 0 0 1]``, ``cam1=[f 0 cx1; ...]``, ``doffs`` (= cx1 - cx0, px),
-``baseline`` (mm), ``width``, ``height``, ``ndisp``, ... . The rig is the left camera ``cam0``: fx, fy, u0, v0
-from its matrix (u0 may lie outside the image: the 2021 images are crops), baseline converted to metres;
-no mount pose (tx .. roll NaN). ``root`` is one scene folder or a folder of scene folders.
+``baseline`` (mm), ``width``, ``height``, ``ndisp``, ... (parsed by :mod:`stereocalib.io.middlebury`, which
+``--calib`` uses too). The rig is the left camera ``cam0``: fx, fy, u0, v0 from its matrix (u0 may lie outside the
+image: the 2021 images are crops), baseline converted to metres; no mount pose (tx .. roll NaN). ``root`` is one
+scene folder or a folder of scene folders.
 
 Disparity convention: Middlebury's ``disp0.pfm`` holds d with x_right = x_left - d, and depth = f b / (d +
 doffs). Our disparity is d + doffs, so that depth = fx * baseline / disparity holds as everywhere in the
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +31,11 @@ from stereocalib.core.camera import StereoRig
 from stereocalib.datasets.base import Frame, StereoDataset, reference_pixel, synthesize
 from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
+from stereocalib.io.middlebury import MiddleburyCalib, read_calib
 
 _PFM_HEADER = re.compile(rb"(P[Ff])\s+(\d+)\s+(\d+)\s+([-+0-9.eE]+)\s")
-_MATRIX = re.compile(r"\[([^\]]*)\]")
 #: Ground-truth disparity of im0: 2014/2021 scenes, then MiddEval3.
 DISPARITY_NAMES = ("disp0.pfm", "disp0GT.pfm")
-REQUIRED = ("cam0", "cam1", "doffs", "baseline", "width", "height")
 
 #: ``skimage.data.stereo_motorcycle()``: Middlebury 2014 Motorcycle at quarter size, from its docstring.
 MOTORCYCLE = {"fx": 994.978, "u0": 311.193, "v0": 254.877, "doffs": 31.086, "baseline_mm": 193.001}
@@ -59,56 +58,6 @@ def read_pfm(path: Path) -> np.ndarray:
         raise StereocalibError(f"{path}: PFM data truncated ({data.size} of {count} values); re-extract it")
     image = data[:count].reshape(height, width, channels)[::-1].astype(np.float32)
     return image[..., 0] if channels == 1 else image
-
-
-@dataclass(frozen=True)
-class MiddleburyCalib:
-    """One ``calib.txt``: the left camera's rig, doffs [px], the image size it describes, and ndisp."""
-
-    rig: StereoRig
-    doffs: float
-    width: int
-    height: int
-    ndisp: int | None
-
-
-def _matrix(text: str, path: Path, key: str) -> np.ndarray:
-    m = _MATRIX.search(text)
-    try:
-        values = [float(x) for x in m.group(1).replace(";", " ").split()] if m else []
-    except ValueError:
-        values = []
-    if len(values) != 9:
-        raise StereocalibError(f"{path}: '{key}' is not a 3x3 matrix '[f 0 cx; 0 f cy; 0 0 1]'")
-    return np.array(values).reshape(3, 3)
-
-
-def read_calib(path: Path) -> MiddleburyCalib:
-    """Parse a Middlebury 2014/2021 ``calib.txt`` (module docstring)."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StereocalibError(f"{path}: no Middlebury calib.txt; restore it from the scene's download") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise StereocalibError(f"{path}: cannot read calib.txt ({e})") from None
-    fields = {}
-    for line in text.splitlines():
-        key, sep, value = line.partition("=")
-        if sep:
-            fields[key.strip()] = value.strip()
-    missing = [k for k in REQUIRED if k not in fields]
-    if missing:
-        raise StereocalibError(f"{path}: missing {', '.join(missing)} (not a Middlebury 2014/2021 calib.txt?)")
-    cam0 = _matrix(fields["cam0"], path, "cam0")
-    _matrix(fields["cam1"], path, "cam1")
-    try:
-        doffs, baseline = float(fields["doffs"]), float(fields["baseline"])
-        width, height = int(fields["width"]), int(fields["height"])
-        ndisp = int(fields["ndisp"]) if "ndisp" in fields else None
-    except ValueError as e:
-        raise StereocalibError(f"{path}: a number field is malformed ({e})") from None
-    rig = StereoRig(fx=cam0[0, 0], fy=cam0[1, 1], u0=cam0[0, 2], v0=cam0[1, 2], baseline=baseline / 1000.0)
-    return MiddleburyCalib(rig=rig, doffs=doffs, width=width, height=height, ndisp=ndisp)
 
 
 def read_disparity(path: Path, doffs: float) -> np.ndarray:

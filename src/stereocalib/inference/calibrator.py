@@ -23,6 +23,7 @@ import io
 import json
 import math
 import os
+import re
 import sys
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -36,11 +37,11 @@ import torch
 from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.images import as_rgb, check_pair, resize
+from stereocalib.core.images import as_rgb, check_pair, equalised_principal_points, resize
 from stereocalib.core.params import GROUND_POSE, POINT, RIG_FIELDS
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
-from stereocalib.inference.known import check_known
+from stereocalib.inference.known import check_known, contradiction_warnings, implied_known, unit_warnings
 from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
 from stereocalib.models.config import ModelConfig, build, load_network
 from stereocalib.models.networks import inference_copy
@@ -81,14 +82,50 @@ class FrameEstimate:
     error: str | None = None
 
 
-def with_known(estimate: Calibration, known: Mapping[str, float]) -> Calibration:
-    """The estimate with the known values (px, m, rad) put in exactly, sigma 0, and each parameter's source."""
+def with_known(
+    estimate: Calibration, known: Mapping[str, float], implied: Mapping[str, str] | None = None
+) -> Calibration:
+    """The estimate with the known values (px, m, rad) put in exactly, sigma 0, and each parameter's source
+    ("known", or for a value a known one implies, ``implied``'s text: :func:`.known.implied_known`)."""
     if not known:
         return estimate
     rig = estimate.rig.replace(**known)
     sigma = {**estimate.sigma, **dict.fromkeys(known, 0.0)}
-    source = {**estimate.diagnostics.get("source", {}), **dict.fromkeys(known, "known")}
+    source = {**estimate.diagnostics.get("source", {}), **dict.fromkeys(known, "known"), **(implied or {})}
     return estimate.replace(rig=rig, sigma=sigma, diagnostics={**estimate.diagnostics, "source": source})
+
+
+#: A number in a warning's text (what differs between frames of one finding).
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+
+
+def counted_warnings(per_frame: Sequence[Sequence[str]]) -> tuple[str, ...]:
+    """The frames' warnings as one line per finding: lines that differ only in their numbers are one finding,
+    said once with its count ("on 14 of 51 frames: ..." and the ranges of the numbers), in first-seen order."""
+    groups: dict[str, list[str]] = {}
+    for frame in per_frame:
+        for text in dict.fromkeys(frame):
+            groups.setdefault(_NUMBER.sub("#", text), []).append(text)
+    out = []
+    for template, texts in groups.items():
+        if len(per_frame) == 1:
+            out.append(texts[0])
+            continue
+        numbers = np.array([[float(x) for x in _NUMBER.findall(t)] for t in texts])
+        parts = iter(template.split("#"))
+        line = next(parts)
+        for column, part in zip(numbers.T, parts):
+            lo, hi = column.min(), column.max()
+            line += (f"{lo:g}" if lo == hi else f"{lo:g}-{hi:g}") + part
+        out.append(f"on {len(texts)} of {len(per_frame)} frames: {line}")
+    return tuple(out)
+
+
+def known_warnings(estimate: Calibration, known: Mapping[str, float]) -> list[str]:
+    """Warnings on the known values (px, m, rad) for an estimate before they are put in: a value almost surely in
+    the wrong unit, and a network value that contradicts a known one (:mod:`stereocalib.inference.known`)."""
+    network = {n: getattr(estimate.rig, n) for n in known}
+    return unit_warnings(known, estimate.image_size[0]) + contradiction_warnings(network, estimate.sigma, known)
 
 
 def constrained(estimate: Calibration, square_pixels: bool = False, centred: bool = False) -> Calibration:
@@ -147,18 +184,30 @@ def refined(left: np.ndarray, right: np.ndarray, estimate: Calibration) -> Calib
 GROUND_FRAMES = 8
 
 
-def _images(pairs: Sequence, step: int = 1):
-    """(left, right) uint8 RGB arrays of (left, right) paths or images, every ``step``-th pair."""
-    return ((as_rgb(a, "left image"), as_rgb(b, "right image")) for a, b in list(pairs)[::step])
+def _images(pairs: Sequence, step: int = 1, doffs: float = 0.0):
+    """(left, right) uint8 RGB arrays of (left, right) paths or images, every ``step``-th pair; the right image
+    shifted by ``doffs`` px (:func:`stereocalib.core.images.equalised_principal_points`)."""
+    return (
+        (as_rgb(a, "left image"), equalised_principal_points(as_rgb(b, "right image"), doffs))
+        for a, b in list(pairs)[::step]
+    )
 
 
-def sequence_features(pairs: Sequence, progress: bool = False) -> list:
-    """SIFT stereo features of every (left, right) pair (:func:`stereocalib.refine.selfcal.stereo_features`)."""
+def sequence_features(pairs: Sequence, progress: bool = False, doffs: float = 0.0) -> list:
+    """SIFT stereo features of every (left, right) pair (:func:`stereocalib.refine.selfcal.stereo_features`);
+    ``doffs`` [px] as in :meth:`Calibrator.predict`."""
     from tqdm import tqdm
 
     from stereocalib.refine.selfcal import stereo_features
 
-    bar = tqdm(_images(pairs), total=len(pairs), disable=not progress, file=sys.stderr, unit="frame", desc="features")
+    bar = tqdm(
+        _images(pairs, doffs=doffs),
+        total=len(pairs),
+        disable=not progress,
+        file=sys.stderr,
+        unit="frame",
+        desc="features",
+    )
     return [stereo_features(a, b) for a, b in bar]
 
 
@@ -206,13 +255,15 @@ def self_calibrated(
     )
 
 
-def sequence_refined(estimate: Calibration, pairs: Sequence) -> Calibration:
+def sequence_refined(estimate: Calibration, pairs: Sequence, doffs: float = 0.0) -> Calibration:
     """A sequence's estimate with pitch, roll and height (or baseline) from the ground planes of up to
-    ``GROUND_FRAMES`` of its frames (:func:`stereocalib.refine.refine_sequence`, the estimate as prior)."""
+    ``GROUND_FRAMES`` of its frames (:func:`stereocalib.refine.refine_sequence`, the estimate as prior); ``doffs``
+    [px] as in :meth:`Calibrator.predict`."""
     from stereocalib.refine import refine_sequence
 
     step = max(1, math.ceil(len(pairs) / GROUND_FRAMES))
-    values, sigma, report, found = refine_sequence(_images(pairs, step), estimate.rig, dict(estimate.sigma))
+    images = _images(pairs, step, doffs)
+    values, sigma, report, found = refine_sequence(images, estimate.rig, dict(estimate.sigma))
     source = dict(estimate.diagnostics.get("source", {}))
     if report["reliable"]:
         changed = [*GROUND_POSE, "baseline"] if "scale" in report else list(GROUND_POSE)
@@ -446,6 +497,7 @@ class Calibrator:
         square_pixels: bool = False,
         centred: bool = False,
         bgr: bool = False,
+        doffs: float = 0.0,
     ) -> Calibration:
         """Calibrate one rectified pair: paths, PIL images, numpy (H, W, 3) uint8 or float [0, 1] arrays, or torch
         (3, H, W) tensors in [0, 1], of equal size.
@@ -462,21 +514,31 @@ class Calibrator:
         ``square_pixels`` (fx = fy, one focal length from both of the network's estimates) and ``centred`` (the
         principal point at the image centre) constrain the estimate before the geometry uses it. ``bgr``: numpy
         arrays are in OpenCV's BGR order (as ``cv2.imread`` gives them).
+
+        ``doffs`` [px]: the right camera's principal point sits ``doffs`` px right of the left one (Middlebury's
+        ``doffs`` = cx1 - cx0; 0 for a rectified rig). The right image is shifted left by it before the network
+        and the geometry (:func:`stereocalib.core.images.equalised_principal_points`), so depth = fx * baseline /
+        disparity holds; a non-zero one is reported as ``diagnostics["doffs_px"]``.
         """
         from stereocalib.inference.checks import estimate_warnings, pair_warnings
 
-        known = check_known(known or {})
+        known, implied = implied_known(check_known(known or {}))
         a, b = as_rgb(left, "left image", bgr), as_rgb(right, "right image", bgr)
         what = f"{left} and {right}" if isinstance(left, str | os.PathLike) else "left and right images"
         check_pair(a, b, what)
+        b = equalised_principal_points(b, doffs)
         estimate = self.predict_batch([(a, b)])[0]
+        if doffs:
+            estimate = estimate.with_diagnostics(doffs_px=float(doffs))
         found, facts = pair_warnings(a, b)
-        estimate = with_known(constrained(estimate, square_pixels, centred), known)
+        estimate = constrained(estimate, square_pixels, centred)
+        found += known_warnings(estimate, known)
+        estimate = with_known(estimate, known, implied)
         found += estimate_warnings(self, estimate)
         estimate = estimate.replace(warnings=tuple(found)).with_diagnostics(checks=facts)
         if not refine:
             return estimate
-        return with_known(refined(a, b, estimate), known)
+        return with_known(refined(a, b, estimate), known, implied)
 
     # --- sequences -----------------------------------------------------------------------------------------
     def fuse(self, calibrations: Sequence[Calibration]) -> Calibration:
@@ -495,12 +557,11 @@ class Calibrator:
         fused, sigma = fuse_frames(values, sigmas, validation, self.stats.correlation)
         for n in names:
             sigma[n] = math.hypot(sigma[n], float(np.mean([d.get(n, 0.0) for d in domain])))
-        warnings_seen = dict.fromkeys(w for c in calibrations for w in c.warnings)
         return Calibration(
             rig=StereoRig.from_dict(fused),
             sigma=sigma,
             image_size=calibrations[0].image_size,
-            warnings=tuple(warnings_seen),
+            warnings=counted_warnings([c.warnings for c in calibrations]),
             diagnostics={
                 "model": calibrations[0].diagnostics.get("model"),
                 "source": dict(calibrations[0].diagnostics.get("source", {})),
@@ -517,6 +578,7 @@ class Calibrator:
         refine: bool = False,
         known: Mapping[str, float] | None = None,
         self_calibrate: bool = True,
+        doffs: float = 0.0,
         **constraints: bool,
     ) -> tuple[Calibration, list[FrameEstimate]]:
         """Calibrate a sequence of pairs of one rig: (fused Calibration, one FrameEstimate per pair).
@@ -529,7 +591,7 @@ class Calibrator:
         intrinsics where it constrains them (:mod:`stereocalib.refine.selfcal`; ``diagnostics["self_calibration"]``,
         a warning for each it does not). ``refine``: the ground planes of the frames, fused, give pitch, roll and
         height (:func:`stereocalib.refine.refine_sequence`) with the final intrinsics. ``known`` and
-        ``constraints`` (square_pixels, centred) as in :meth:`predict`.
+        ``constraints`` (square_pixels, centred) and ``doffs`` (px, applied to every frame) as in :meth:`predict`.
         """
         from tqdm import tqdm
 
@@ -540,8 +602,8 @@ class Calibrator:
         size = None
         for index, item in enumerate(tqdm(items, disable=not progress, file=sys.stderr, unit="pair", desc="predict")):
             name, left, right = item if len(item) == 3 else (str(index), *item)
-            try:
-                result = self.predict(left, right, known=known, **constraints)
+            try:  # the known values join the fused estimate, where they are checked against it once
+                result = self.predict(left, right, doffs=doffs, **constraints)
                 if size is None:
                     size = result.image_size
                 elif result.image_size != size:
@@ -560,8 +622,9 @@ class Calibrator:
             raise StereocalibError(
                 f"none of the {len(frames)} frames of the sequence is usable (first problem: {frames[0].error})"
             )
-        known = check_known(known or {})
-        fused = with_known(self.fuse(good), known)
+        known, implied = implied_known(check_known(known or {}))
+        fused = self.fuse(good)
+        fused = with_known(fused.replace(warnings=fused.warnings + tuple(known_warnings(fused, known))), known, implied)
         usable = [item[-2:] for item, f in zip(items, frames) if f.calibration is not None]
         features = None
         if self_calibrate and len(usable) < self.MIN_SELF_CALIBRATION_FRAMES:
@@ -571,11 +634,13 @@ class Calibrator:
             )
             fused = fused.replace(warnings=fused.warnings + (warning,))
         elif self_calibrate:
-            features = sequence_features(usable, progress)
+            features = sequence_features(usable, progress, doffs)
             fused = self_calibrated(fused, features, known, constraints.get("square_pixels", False), progress)
         if refine:
-            fused = sequence_refined(fused, usable)
-        return self._with_rectification_health(fused, usable, features), frames
+            fused = sequence_refined(fused, usable, doffs)
+        if doffs:
+            fused = fused.with_diagnostics(doffs_px=float(doffs))
+        return self._with_rectification_health(fused, usable, features, doffs), frames
 
     #: Frames a sequence needs before its motion is used for the intrinsics.
     MIN_SELF_CALIBRATION_FRAMES = 4
@@ -583,7 +648,9 @@ class Calibrator:
     #: Frames (evenly spaced) whose matches measure a sequence's rectification health.
     HEALTH_FRAMES = 50
 
-    def _with_rectification_health(self, fused: Calibration, pairs: list, features: list | None) -> Calibration:
+    def _with_rectification_health(
+        self, fused: Calibration, pairs: list, features: list | None, doffs: float = 0.0
+    ) -> Calibration:
         """The fused result with ``diagnostics["rectification"]`` (the residual rotation between the cameras over
         the usable (left, right) ``pairs``) and its warning: from the self-calibration's SIFT ``features`` when
         there are some (:func:`stereocalib.inference.checks.rectification_from_offsets`), else from ORB matches
@@ -596,7 +663,7 @@ class Calibrator:
             report, found = rectification_from_offsets([(f.offsets, w, h) for f in features], rig.fx, rig.u0, rig.v0)
         else:
             step = max(1, len(pairs) // self.HEALTH_FRAMES)
-            report, found = rectification_health(_images(pairs, step), rig.fx, rig.u0, rig.v0)
+            report, found = rectification_health(_images(pairs, step, doffs), rig.fx, rig.u0, rig.v0)
         report["matcher"] = "sift" if features is not None else "orb"
         return fused.replace(warnings=fused.warnings + tuple(found)).with_diagnostics(rectification=report)
 

@@ -1,6 +1,6 @@
 """Calibration files: Cityscapes camera JSON (native), KITTI calib text (odometry and raw layouts), OpenCV
 FileStorage YAML, COLMAP cameras.txt (with an optional rig_config.json), ROS camera_info YAML and Kalibr
-camchain.yaml.
+camchain.yaml; Middlebury 2014/2021 ``calib.txt`` is read too (``middlebury``, read only: :data:`READ_FORMATS`).
 
 Each format module offers ``read(path, **kw) -> StereoRig``, ``dumps(rig, **kw) -> str`` and
 ``write(rig, path, **kw)`` (atomic). This package adds a registry over them that guesses a file's format
@@ -31,6 +31,8 @@ if TYPE_CHECKING:  # the CLI reads FORMATS without loading numpy
     from stereocalib.core.camera import StereoRig
 
 FORMATS: tuple[str, ...] = ("cityscapes", "kitti", "opencv", "colmap", "kitti-raw", "ros", "kalibr")
+#: Formats :func:`read_calibration` reads: FORMATS and the read-only ones (Middlebury calib.txt).
+READ_FORMATS: tuple[str, ...] = (*FORMATS, "middlebury")
 
 #: Format name -> (module name, keyword options its ``dumps``/``write`` get); names not listed are modules.
 _ALIASES: dict[str, tuple[str, dict]] = {"kitti-raw": ("kitti", {"style": "raw"})}
@@ -39,6 +41,7 @@ _KITTI_ODOMETRY_LINE = re.compile(r"^\s*P[0-3]\s*:", re.MULTILINE)
 _KITTI_RAW_LINE = re.compile(r"^\s*P_rect_0[0-3]\s*:", re.MULTILINE)
 _ROS_KEYS = (re.compile(r"^camera_matrix\s*:", re.MULTILINE), re.compile(r"^projection_matrix\s*:", re.MULTILINE))
 _KALIBR_KEYS = (re.compile(r"^cam0\s*:", re.MULTILINE), re.compile(r"^\s+intrinsics\s*:", re.MULTILINE))
+_MIDDLEBURY_KEYS = (re.compile(r"^\s*cam0\s*=\s*\[", re.MULTILINE), re.compile(r"^\s*baseline\s*=", re.MULTILINE))
 _COLMAP_LINE = re.compile(r"^\s*\d+\s+[A-Z_]+\s+\d+\s+\d+(\s+\S+)+\s*$", re.MULTILINE)
 
 
@@ -127,15 +130,18 @@ def pixel_count(value, source: str, field: str) -> int:
     return int(x)
 
 
-def _resolve(format: str) -> tuple[ModuleType, dict]:
-    if format not in FORMATS:
-        raise StereocalibError(f"unknown calibration format {format!r}; valid formats: {', '.join(FORMATS)}")
+def _resolve(format: str, reading: bool = False) -> tuple[ModuleType, dict]:
+    valid = READ_FORMATS if reading else FORMATS
+    if format not in valid:
+        if format in READ_FORMATS:
+            raise StereocalibError(f"{format} calibration files are read only; write one of: {', '.join(FORMATS)}")
+        raise StereocalibError(f"unknown calibration format {format!r}; valid formats: {', '.join(valid)}")
     name, options = _ALIASES.get(format, (format, {}))
     return importlib.import_module(f"stereocalib.io.{name}"), dict(options)
 
 
 def _module(format: str) -> ModuleType:
-    return _resolve(format)[0]
+    return _resolve(format, reading=True)[0]
 
 
 def _guess_folder(path: Path) -> str:
@@ -143,9 +149,11 @@ def _guess_folder(path: Path) -> str:
         return "ros"
     if (path / "cameras.txt").is_file():
         return "colmap"
+    if (path / "calib.txt").is_file() and _MIDDLEBURY_KEYS[0].search(read_text(path / "calib.txt")):
+        return "middlebury"  # a Middlebury scene folder
     raise StereocalibError(
         f"{path}: is a folder without a calibration (a ROS folder holds left.yaml and right.yaml, "
-        "a COLMAP one cameras.txt); give a calibration file"
+        "a COLMAP one cameras.txt, a Middlebury scene calib.txt); give a calibration file"
     )
 
 
@@ -167,16 +175,19 @@ def guess_format(path: str | os.PathLike, text: str | None = None) -> str:
         return "kitti"
     if _KITTI_RAW_LINE.search(text):
         return "kitti-raw"
+    if all(key.search(text) for key in _MIDDLEBURY_KEYS):
+        return "middlebury"
     if "# Camera list" in text or _COLMAP_LINE.search(text):
         return "colmap"
     suffix = Path(path).suffix.lower()
     if suffix in _EXTENSIONS:
         return _EXTENSIONS[suffix]
-    raise StereocalibError(f"{path}: cannot tell the calibration format; pass one of: {', '.join(FORMATS)}")
+    raise StereocalibError(f"{path}: cannot tell the calibration format; pass one of: {', '.join(READ_FORMATS)}")
 
 
 def read_calibration(path: str | os.PathLike, format: str | None = None, **kw) -> StereoRig:
-    """Read a calibration file (or a ROS/COLMAP folder) of ``format`` (one of FORMATS; guessed when None)."""
+    """Read a calibration file (or a ROS/COLMAP folder, a Middlebury scene folder) of ``format`` (one of
+    READ_FORMATS; guessed when None)."""
     if format is None:
         format = guess_format(path)
     return _module(format).read(path, **kw)

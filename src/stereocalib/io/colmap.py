@@ -19,9 +19,11 @@ rectified rig the right camera has rotation [1, 0, 0, 0] and translation [-basel
 get ``camera_model_name`` "PINHOLE" and ``camera_params`` (fx, fy, cx, cy as in cameras.txt). The image
 prefixes are ``left/`` and ``right/`` unless ``image_prefixes`` says otherwise.
 
-``write`` to a folder (an existing one, or a path ending in a separator) writes ``FOLDER/cameras.txt`` and,
-when the baseline is known, ``FOLDER/rig_config.json``; ``rig_config=True`` also writes ``rig_config.json``
-beside a cameras.txt file (and insists on a known baseline), ``rig_config=False`` never does. ``read`` of a
+``write`` to a folder (an existing one, a path ending in a separator, or a name without a suffix such as
+``out/colmap``, as for ROS) writes ``FOLDER/rig_config.json`` when the baseline is known, then
+``FOLDER/cameras.txt`` (last: a folder with cameras.txt is complete), each atomically (:func:`targets`);
+``rig_config=True`` also writes ``rig_config.json`` beside a cameras.txt file (and insists on a known baseline),
+``rig_config=False`` never does. ``read`` of a
 folder reads its cameras.txt and, when present, its rig_config.json for the baseline (``rig_config=PATH``
 names one explicitly).
 """
@@ -181,6 +183,15 @@ def dumps(rig: StereoRig, width: int | None = None, height: int | None = None) -
     return HEADER.format(n=2) + f"1 {line}\n2 {line}\n"
 
 
+def targets(path: str | os.PathLike, rig_config: bool | None = None) -> tuple[Path, Path | None]:
+    """Where :func:`write` puts (cameras.txt, rig_config.json or None): into a folder when ``path`` is one (an
+    existing folder, a trailing separator, or no suffix), else the file ``path`` (module doc)."""
+    folder = is_folder_target(path) or not Path(path).suffix
+    cameras_path = Path(path) / CAMERAS_FILE if folder else Path(path)
+    with_rig = rig_config if rig_config is not None else folder
+    return cameras_path, (cameras_path.parent / RIG_CONFIG_FILE if with_rig else None)
+
+
 def write(
     rig: StereoRig,
     path: str | os.PathLike,
@@ -190,11 +201,11 @@ def write(
     image_prefixes: tuple[str, str] = IMAGE_PREFIXES,
 ) -> None:
     """Write ``rig`` atomically as COLMAP cameras.txt, or into a folder with rig_config.json (module doc)."""
-    folder = is_folder_target(path)
-    cameras_path = Path(path) / CAMERAS_FILE if folder else Path(path)
+    cameras_path, rig_path = targets(path, rig_config)
+    if rig_config is None and not math.isfinite(rig.baseline):
+        rig_path = None  # a folder gets rig_config.json only with a known baseline
     text = dumps(rig, width=width, height=height)
-    with_rig = rig_config if rig_config is not None else folder and math.isfinite(rig.baseline)
-    rig_text = dumps_rig_config(rig, image_prefixes) if with_rig else None
-    write_text(cameras_path, text)
+    rig_text = dumps_rig_config(rig, image_prefixes) if rig_path is not None else None
     if rig_text is not None:
-        write_text(cameras_path.parent / RIG_CONFIG_FILE, rig_text)
+        write_text(rig_path, rig_text)
+    write_text(cameras_path, text)

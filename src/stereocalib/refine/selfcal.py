@@ -337,8 +337,9 @@ def _per_pair(problem: _Problem, values: np.ndarray) -> np.ndarray:
     """Sums of per-point arrays (N, ...) over each pair's points -> (P, ...); zero for a pair without points."""
     starts = problem.pair_starts()
     counts = np.diff(np.append(starts, len(values)))
-    sums = np.add.reduceat(values, np.minimum(starts, max(len(values) - 1, 0)), axis=0)
-    sums[counts == 0] = 0.0
+    sums = np.zeros((problem.n_pairs, *values.shape[1:]), dtype=values.dtype)
+    if len(values):  # segments between the starts of the non-empty pairs only: an empty pair has no segment
+        sums[counts > 0] = np.add.reduceat(values, starts[counts > 0], axis=0)
     return sums
 
 
@@ -602,6 +603,8 @@ def _noise(r: np.ndarray) -> float:
 
 def _inverse(information: np.ndarray) -> np.ndarray:
     """Covariance of an information matrix; directions it does not constrain get infinite variance."""
+    if information.size == 0:
+        return np.zeros_like(information)
     w, V = np.linalg.eigh((information + information.T) / 2)
     finite = w > 1e-12 * max(float(w.max()), 1e-300)
     cov = (V[:, finite] / w[finite]) @ V[:, finite].T
@@ -633,6 +636,15 @@ def self_calibrate(
     start = {n: float(known.get(n, prior[n])) for n in names}
     start_aspect = start["fy"] / start["fx"] if "fy" in known and "fx" in known else 1.0
     intrinsics = (start["fx"], start_aspect, start["u0"], start["v0"])
+    if all(n in known for n in ("fx", "u0", "v0")) and ("fy" in known or square_pixels):
+        return SelfCalibration(  # nothing left to calibrate: the motion is not needed
+            values=start,
+            sigma=dict.fromkeys(names, 0.0),
+            data_sigma=dict.fromkeys(names, math.inf),
+            constrained=dict.fromkeys(names, False),
+            warnings=[],
+            diagnostics={"frames": len(frames), "pairs": 0, "skipped": "all intrinsics known", "seconds": 0.0},
+        )
 
     pairs, tried = select_pairs(frames, intrinsics)
     pairs, parts = _longest_chain(pairs)

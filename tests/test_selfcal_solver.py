@@ -1,0 +1,91 @@
+"""The self-calibration's solver internals (stereocalib.refine.selfcal, issue 30): per-pair sums, the Schur-
+complement Levenberg-Marquardt step against a dense Gauss-Newton solve, the block Jacobians against finite
+differences of the whole residual vector."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereocalib.refine import selfcal
+from test_selfcal import PRIOR_SIGMA, TRUTH, drive
+
+
+def _toy_problem(n_pairs=3, counts=(2, 3, 0)):
+    index = np.concatenate([np.full(c, p) for p, c in enumerate(counts)])
+    n = len(index)
+    return selfcal._Problem(np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 2)), index, n_pairs, [], {}, {})
+
+
+@pytest.mark.parametrize("counts", [(2, 3, 0), (0, 2, 3), (2, 0, 3), (0, 0, 4), (1, 1, 1)])
+def test_per_pair_sums_count_every_point_whatever_pairs_are_empty(counts):
+    """The old reduceat over clipped starts lost the last point when trailing pairs were empty ([2, 2, 0])."""
+    problem = _toy_problem(counts=counts)
+    sums = selfcal._per_pair(problem, np.ones(len(problem.pair_index)))
+    np.testing.assert_array_equal(sums, counts)
+    blocks = selfcal._per_pair(problem, np.ones((len(problem.pair_index), 2, 2)))
+    np.testing.assert_array_equal(blocks[:, 0, 0], counts)
+
+
+@pytest.fixture(scope="module")
+def small_problem():
+    """A real adjustment problem from an exact drive (noise 0.3 px), cut to 12 points a pair so that its dense
+    Jacobian is small: (problem, x) near the solution, the free intrinsics with priors."""
+    frames = drive(45.0, frames=6, points=600)
+    start = (TRUTH["fx"] * 1.02, 1.0, TRUTH["u0"] + 3, TRUTH["v0"] - 2)
+    pairs, _ = selfcal.select_pairs(frames, start)
+    for p in pairs:
+        p.subset(np.arange(min(12, len(p.first))))
+    prior = {n: (TRUTH[n], PRIOR_SIGMA[n]) for n in ("fx", "u0", "v0")} | {"aspect": (1.0, selfcal.ASPECT_SIGMA)}
+    problem = selfcal._problem(pairs, list(selfcal.INTRINSICS), {}, prior)
+    return problem, selfcal._initial_vector(problem, pairs, start)
+
+
+def _dense(problem, x, noise=1.0):
+    """Dense Jacobian (central differences of the whole residual vector, prior rows included) and residuals."""
+
+    def residuals(y):
+        return np.concatenate([problem.residuals(y).ravel() / noise, problem.prior_residuals(y)])
+
+    J = np.empty((len(residuals(x)), len(x)))
+    for c in range(len(x)):
+        h = 1e-6 * max(abs(x[c]), 1.0)
+        up, down = x.copy(), x.copy()
+        up[c] += h
+        down[c] -= h
+        J[:, c] = (residuals(up) - residuals(down)) / (2 * h)
+    return J, residuals(x)
+
+
+def test_block_jacobians_match_finite_differences_of_the_whole_residual_vector(small_problem):
+    problem, x = small_problem
+    J, _ = _dense(problem, x)
+    camera, point = problem.jacobians(x)
+    k, P = problem.k, problem.n_pairs
+    for n in (0, len(problem.first) // 2, len(problem.first) - 1):
+        rows = slice(8 * n, 8 * n + 8)
+        p = problem.pair_index[n]
+        np.testing.assert_allclose(camera[n, :, :k], J[rows, :k], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(camera[n, :, k:], J[rows, k + 6 * p : k + 6 * p + 6], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(point[n], J[rows, k + 6 * P + 3 * n : k + 6 * P + 3 * n + 3], rtol=1e-5, atol=1e-6)
+        others = np.delete(J[rows], np.r_[0:k, k + 6 * p : k + 6 * p + 6, k + 6 * P + 3 * n : k + 6 * P + 3 * n + 3], 1)
+        assert np.abs(others).max() < 1e-8  # a point's residuals depend on nothing else
+
+
+@pytest.mark.parametrize("damping", [0.0, 1e-3, 1.0])
+def test_the_schur_step_is_the_dense_damped_gauss_newton_step(small_problem, damping):
+    """With every residual inside the Huber threshold (noise large), the eliminated step equals the solve of the
+    dense system (H + damping diag(H_data)) dx = -g with the prior's Hessian scaled by (1 + damping)."""
+    problem, x = small_problem
+    noise = 50.0  # all residuals well below HUBER: weights 1, a plain least-squares problem
+    normal = selfcal._normal_equations(problem, x, problem.residuals(x), noise)
+    step = selfcal._step(problem, normal, damping)
+    J, r = _dense(problem, x, noise)
+    n_data = 8 * len(problem.first)
+    H_data = J[:n_data].T @ J[:n_data]
+    H_prior = J[n_data:].T @ J[n_data:]
+    H = H_data + H_prior + damping * (np.diag(np.diag(H_data)) + H_prior)
+    dense = -np.linalg.solve(H, J.T @ r)
+    k = problem.k
+    np.testing.assert_allclose(step[:k], dense[:k], rtol=1e-4, atol=1e-6 * np.abs(dense[:k]).max())
+    np.testing.assert_allclose(step, dense, rtol=1e-3, atol=1e-5 * np.abs(dense).max())
