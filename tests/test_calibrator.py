@@ -186,8 +186,10 @@ def test_uncertainty_combines_validation_scale_and_mirror_disagreement(cal):
     assert parts["validation"]["fx"] == pytest.approx(rig.rig.fx * math.sinh(float(codec.std[codec.index("fx")])))
     assert parts["validation"]["u0"] == pytest.approx(float(codec.std[codec.index("u0")]) * 120, rel=1e-6)
     assert parts["validation"]["pitch"] == pytest.approx(float(codec.std[codec.index("pitch")]))
-    for name in RIG_FIELDS:
-        assert sigma[name] == pytest.approx(math.hypot(parts["validation"][name], parts["mirror"][name]))
+    for name in RIG_FIELDS:  # no domain term measured; a noise pair is no road view: its baseline, tz widened 2x
+        v, d, m = parts["validation"][name], parts["domain"][name], parts["mirror"][name]
+        assert sigma[name] == pytest.approx(math.sqrt(v * v + d * d + m * m))
+        assert d == 0.0 or name in rig.diagnostics.get("uncertainty_widened", {})
     assert "training-label spread" in rig.diagnostics["uncertainty_source"]
 
 

@@ -120,7 +120,9 @@ def test_no_shipped_model_is_one_line_exit_2(files, monkeypatch, tmp_path, capsy
 def test_json_output_structure_with_grey_and_rgba_inputs(files):
     r = run_cli(files["grey"], files["rgba"], "--model", files["ckpt"], "--json")
     assert r.returncode == 0, r.stderr
-    assert r.stderr == ""
+    # Warnings only: a grey image beside a colour one, and a noise "wall" that is no road view.
+    assert all(line.startswith("stereocalib predict: warning: ") for line in r.stderr.splitlines()), r.stderr
+    assert "is grey" in r.stderr and "not a forward road view" in r.stderr
     out = json.loads(r.stdout)
     assert set(out["extrinsic"]) == {"baseline", "pitch", "roll", "yaw", "x", "y", "z"}
     assert set(out["intrinsic"]) == {"fx", "fy", "u0", "v0"}
@@ -182,11 +184,13 @@ def test_format_without_out_prints_that_format(files, capsys):
     captured = capsys.readouterr()
     assert captured.out.startswith("P0:") or "P2:" in captured.out
     assert "fx" in captured.err  # the readable summary goes to stderr
-    # --json: the JSON calibration on stdout whatever --format says, and nothing on stderr.
+    # --json: the JSON calibration on stdout whatever --format says, and nothing but warnings on stderr (the noise
+    # pair is no road view).
     assert main(["predict", str(files["left"]), str(files["right"]), "--model", str(files["ckpt"]),
                  "--format", "kitti", "--json"]) == 0  # fmt: skip
     captured = capsys.readouterr()
-    assert json.loads(captured.out)["intrinsic"]["fx"] > 0 and captured.err == ""
+    assert json.loads(captured.out)["intrinsic"]["fx"] > 0
+    assert all(line.startswith("stereocalib predict: warning: ") for line in captured.err.splitlines()), captured.err
 
 
 def test_sequence_skips_a_bad_frame_and_writes_per_frame_csv(files):

@@ -1,6 +1,7 @@
 """Pictures of a calibration: an overlay on the left image, and a coloured point cloud (docs/design.md section 5).
 
-:func:`overlay` draws, on the left image, the horizon line the calibration implies, the ground-plane inliers of
+:func:`overlay` draws, on the left image, the horizon line the calibration implies (where it crosses the image and
+means something: not for a scene that is not a road view with the network's pitch), the ground-plane inliers of
 the pair's own stereo geometry (green), a disparity inset (top right) and a box with each parameter +- 1-sigma
 and the warnings. :func:`point_cloud` turns the pair's SGBM disparity into vehicle-frame points (m) with their
 colours; :func:`write_ply` writes them as a binary little-endian PLY (Open3D, MeshLab and CloudCompare read it).
@@ -23,8 +24,12 @@ from stereocalib.inference.calibration import Calibration
 HORIZON, GROUND, TEXT, WARNING = (255, 64, 64), (0, 220, 90), (255, 255, 255), (255, 200, 0)
 
 
-def horizon_line(rig: StereoRig, width: int) -> tuple[tuple[int, int], tuple[int, int]] | None:
-    """The image row of the ground plane's vanishing line at the left and right borders, or None if not in view.
+def horizon_line(
+    rig: StereoRig, width: int, height: int | None = None
+) -> tuple[tuple[int, int], tuple[int, int]] | None:
+    """The image row of the ground plane's vanishing line at the left and right borders (px), or None if not in
+    view: behind the camera, or, given the image ``height``, above or below every row (a camera looking down at a
+    table sees its horizon far above the image).
 
     Points far ahead on the ground, (D, Y, 0) with D >> Y, project onto it; two of them give the line.
     """
@@ -34,7 +39,16 @@ def horizon_line(rig: StereoRig, width: int) -> tuple[tuple[int, int], tuple[int
         return None
     slope = (v[1] - v[0]) / (u[1] - u[0])
     v_left, v_right = v[0] + slope * (0 - u[0]), v[0] + slope * (width - 1 - u[0])
+    if height is not None and (max(v_left, v_right) < -0.5 or min(v_left, v_right) > height - 0.5):
+        return None
     return (0, int(round(v_left))), (width - 1, int(round(v_right)))
+
+
+def horizon_meaningful(calibration: Calibration) -> bool:
+    """Whether the calibration's horizon says something: not when the pair check found a scene that is not a
+    forward road view (``diagnostics["checks"]["scene"]``) and the pitch is still the network's road-view guess."""
+    scene = calibration.diagnostics.get("checks", {}).get("scene", "road")
+    return scene == "road" or calibration.diagnostics.get("source", {}).get("pitch", "network") != "network"
 
 
 def ground_evidence(left: np.ndarray, right: np.ndarray, rig: StereoRig) -> tuple[np.ndarray, np.ndarray | None]:
@@ -81,7 +95,7 @@ def overlay(left: np.ndarray, right: np.ndarray, calibration: Calibration) -> np
     disparity, inliers = ground_evidence(left, right, calibration.rig)
     if inliers is not None:
         image[inliers] = (0.55 * image[inliers] + 0.45 * np.array(GROUND)).astype(np.uint8)
-    line = horizon_line(calibration.rig, W)
+    line = horizon_line(calibration.rig, W, H) if horizon_meaningful(calibration) else None
     thickness = max(1, W // 400)
     if line is not None:
         cv2.line(image, line[0], line[1], HORIZON, thickness, cv2.LINE_AA)

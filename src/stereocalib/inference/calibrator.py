@@ -520,7 +520,7 @@ class Calibrator:
         and the geometry (:func:`stereocalib.core.images.equalised_principal_points`), so depth = fx * baseline /
         disparity holds; a non-zero one is reported as ``diagnostics["doffs_px"]``.
         """
-        from stereocalib.inference.checks import estimate_warnings, pair_warnings
+        from stereocalib.inference.checks import estimate_warnings, pair_warnings, scene_checked
 
         known, implied = implied_known(check_known(known or {}))
         a, b = as_rgb(left, "left image", bgr), as_rgb(right, "right image", bgr)
@@ -535,7 +535,8 @@ class Calibrator:
         found += known_warnings(estimate, known)
         estimate = with_known(estimate, known, implied)
         found += estimate_warnings(self, estimate)
-        estimate = estimate.replace(warnings=tuple(found)).with_diagnostics(checks=facts)
+        estimate, scene, scene_facts = scene_checked(a, b, estimate)  # not a road view: wider baseline, height
+        estimate = estimate.replace(warnings=tuple(found + scene)).with_diagnostics(checks={**facts, **scene_facts})
         if not refine:
             return estimate
         return with_known(refined(a, b, estimate), known, implied)

@@ -2,11 +2,16 @@
 
 Before estimating (:func:`pair_warnings`, from the images alone):
 - identical images (no stereo at all);
+- one image in colour, the other grey;
 - too little texture to match;
-- from ORB feature matches between the two images: left and right swapped (most disparities negative), and a pair
-  that is not rectified (matches differ vertically; the median |dy| is reported).
+- from ORB feature matches between the two images (mutual nearest neighbours passing Lowe's ratio test): left and
+  right swapped (most disparities negative), and a pair that is not rectified: the vertical offsets of the matches,
+  fitted by a RANSAC consensus (:func:`vertical_consensus`), differ from 0 (the median |dy| of the consensus is
+  reported). Only a consensus of :data:`MIN_CONSISTENT` matches speaks: on little texture or repeated patterns
+  most matches are wrong, and their offsets say nothing.
 After estimating (:func:`estimate_warnings`): a network answer outside the range its training labels spanned, and
-a network whose pass on the mirrored pair disagrees strongly with its plain pass.
+a network whose pass on the mirrored pair disagrees strongly with its plain pass. :func:`scene_warnings`: a scene
+that is not a forward road view (indoor, close range, a camera looking down), unlike every training image.
 
 Rectification health of a sequence (:func:`rectification_health`): the residual rotation between the two cameras,
 from the vertical offsets of feature matches pooled over its frames — what a rig whose calibration drifted shows.
@@ -18,12 +23,36 @@ import math
 
 import numpy as np
 
+from stereocalib.refine.ground import PLANE_FILLS_VIEW
+
 #: Mean absolute grey-level difference (0..255) below which two images count as the same.
 IDENTICAL_GREY = 1.0
 #: Mean gradient magnitude (grey levels per px) below which an image is too flat to match.
 MIN_TEXTURE = 2.0
 #: Matches needed before the swap and rectification checks speak.
 MIN_MATCHES = 30
+#: Lowe's ratio for the pair check's ORB matches (best / second-best Hamming distance): a repeated pattern (tiles,
+#: shelves) has near-equal candidates, and cross-checking alone kept such matches (synthetic tiled walls: median
+#: |dy| 1.6-44 px).
+ORB_RATIO = 0.8
+#: Matches that must agree on one vertical-offset model (within the rectification limit) before the rectification
+#: check speaks: three wrong matches define a model, but 20 agreeing by chance, with wrong offsets spread over
+#: +-H/4, is beyond plausibility. Synthetic low-texture tiled walls gave consensuses of 11-187 (dy 0.0 px).
+MIN_CONSISTENT = 20
+#: RANSAC hypotheses of the vertical-offset consensus (3 matches each; seeded, so the check is deterministic).
+CONSENSUS_ITERATIONS = 200
+#: Mean channel spread max(R, G, B) - min(R, G, B) (grey levels) at or below which an image is grey, and at or above
+#: which it is colour. Grey KITTI and Karlsruhe frames decode to exactly 0; colour KITTI, Middlebury, synthetic and
+#: the bundled example frames measured 8.4-39.
+GREY_SPREAD = 0.5
+COLOUR_SPREAD = 2.0
+#: The scene-view warning (:func:`scene_warnings`) widens the network's baseline and height sigmas by this factor.
+#: Measured: the 21 indoor pairs of issue 29 all had |baseline error| < 2 sigma, only 4 of them < 1 sigma, so 2x is
+#: the least factor that puts all of them within 1 sigma; on the 2 indoor pairs at hand |error| / sigma is 0.64
+#: (Middlebury 2021 artroom2) and 1.69 (Middlebury 2014 motorcycle): n = 2 cannot verify a coverage.
+SCENE_SIGMA_FACTOR = 2.0
+#: The parameters the scene-view warning widens: the baseline, and the height, whose scale is the baseline's.
+SCENE_WIDENED = ("baseline", "tz")
 #: Fraction of negative disparities that means "swapped".
 SWAPPED_FRACTION = 0.7
 #: Median |vertical offset| of matches above which the pair is not rectified: 1 px, or 1/1000 of the width for
@@ -42,9 +71,12 @@ def _grey(rgb: np.ndarray) -> np.ndarray:
     return (rgb[..., :3].astype(np.float32) @ np.float32([0.299, 0.587, 0.114])).astype(np.float32)
 
 
-def match_offsets(left: np.ndarray, right: np.ndarray, features: int = 2000, return_points: bool = False):
+def match_offsets(
+    left: np.ndarray, right: np.ndarray, features: int = 2000, return_points: bool = False, ratio: float | None = None
+):
     """(dx, dy) = left - right of cross-checked ORB matches between two uint8 RGB images, (N, 2) px; with
-    ``return_points`` also their left-image positions (N, 2): (points, offsets)."""
+    ``return_points`` also their left-image positions (N, 2): (points, offsets). ``ratio``: keep only mutual nearest
+    neighbours whose best Hamming distance is below ``ratio`` times the second best (Lowe's test)."""
     import cv2
 
     a, b = (np.clip(_grey(x), 0, 255).astype(np.uint8) for x in (left, right))
@@ -53,11 +85,50 @@ def match_offsets(left: np.ndarray, right: np.ndarray, features: int = 2000, ret
     kb, db = orb.detectAndCompute(b, None)
     if da is None or db is None or len(ka) < 2 or len(kb) < 2:
         return (np.zeros((0, 2)), np.zeros((0, 2))) if return_points else np.zeros((0, 2))
-    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(da, db)
-    offsets = np.array([np.subtract(ka[m.queryIdx].pt, kb[m.trainIdx].pt) for m in matches]).reshape(-1, 2)
-    if not return_points:
-        return offsets
-    return np.array([ka[m.queryIdx].pt for m in matches]).reshape(-1, 2), offsets
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=ratio is None)
+    if ratio is None:
+        pairs = [(m.queryIdx, m.trainIdx) for m in matcher.match(da, db)]
+    else:
+        back = {m.queryIdx: m.trainIdx for m in matcher.match(db, da)}
+        two = [m for m in matcher.knnMatch(da, db, k=2) if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+        pairs = [(m.queryIdx, m.trainIdx) for m, _ in two if back.get(m.trainIdx) == m.queryIdx]
+    points = np.array([ka[i].pt for i, _ in pairs]).reshape(-1, 2)
+    offsets = (points - np.array([kb[j].pt for _, j in pairs]).reshape(-1, 2)).reshape(-1, 2)
+    return (points, offsets) if return_points else offsets
+
+
+def vertical_consensus(points: np.ndarray, offsets: np.ndarray, size: tuple[int, int], tolerance: float):
+    """The matches that agree on one vertical-offset model, and the median |dy| (px) of those matches.
+
+    points: left-image positions (N, 2) px; offsets: left - right (N, 2) px; size: (W, H); tolerance: px. The model
+    is affine in the position, dy = c0 + c1 (u - W/2) / W + c2 (v - H/2) / H: a vertical shift, a roll and a scale
+    difference between the cameras, to first order. RANSAC (:data:`CONSENSUS_ITERATIONS` three-match hypotheses,
+    seeded) starts from the rectified model dy = 0, keeps the model most matches fit within ``tolerance``, and
+    refits it by least squares. -> (inlier mask (N,), median |dy| of the inliers; NaN without inliers).
+    """
+    W, H = size
+    dy = offsets[:, 1]
+    n = len(dy)
+    A = np.stack([np.ones(n), (points[:, 0] - W / 2) / W, (points[:, 1] - H / 2) / H], axis=1)
+    best = np.abs(dy) <= tolerance
+    if n >= 3:
+        rng = np.random.default_rng(0)
+        for sample in (rng.choice(n, 3, replace=False) for _ in range(CONSENSUS_ITERATIONS)):
+            if abs(np.linalg.det(A[sample])) < 1e-9:
+                continue
+            inliers = np.abs(dy - A @ np.linalg.solve(A[sample], dy[sample])) <= tolerance
+            if inliers.sum() > best.sum():
+                best = inliers
+        if best.sum() >= 3:
+            refit = np.abs(dy - A @ np.linalg.lstsq(A[best], dy[best], rcond=None)[0]) <= tolerance
+            best = refit if refit.sum() >= best.sum() else best
+    return best, float(np.median(np.abs(dy[best]))) if best.any() else math.nan
+
+
+def colour_spread(rgb: np.ndarray) -> float:
+    """Mean max(R, G, B) - min(R, G, B) of a uint8 RGB image (grey levels, every second pixel): 0 for grey."""
+    sample = rgb[::2, ::2, :3].astype(np.int16)
+    return float(np.mean(sample.max(axis=-1) - sample.min(axis=-1)))
 
 
 def pair_warnings(left: np.ndarray, right: np.ndarray) -> tuple[list[str], dict[str, float]]:
@@ -73,34 +144,88 @@ def pair_warnings(left: np.ndarray, right: np.ndarray) -> tuple[list[str], dict[
             "needs two views; nothing metric can be measured"
         )
         return warnings, facts
+    spreads = colour_spread(left), colour_spread(right)
+    facts.update(colour_spread_left=spreads[0], colour_spread_right=spreads[1])
+    if min(spreads) <= GREY_SPREAD and max(spreads) >= COLOUR_SPREAD:
+        grey, colour = ("left", "right") if spreads[0] <= GREY_SPREAD else ("right", "left")
+        warnings.append(
+            f"the {grey} image is grey (R = G = B) and the {colour} one in colour: the two views look different to "
+            "the network and the matcher; give both images the same way (both grey or both colour)"
+        )
     if texture < MIN_TEXTURE:
         warnings.append(
             f"too little texture to match (mean gradient {texture:.2f} grey levels/px): the estimate rests on the "
             "network alone"
         )
-    offsets = match_offsets(left, right)
+    points, offsets = match_offsets(left, right, return_points=True, ratio=ORB_RATIO)
     # Plausible stereo matches only: within a quarter of the height vertically, a third of the width horizontally.
     H, W = left.shape[:2]
     keep = (np.abs(offsets[:, 1]) < H / 4) & (np.abs(offsets[:, 0]) < W / 3) if len(offsets) else np.zeros(0, bool)
-    offsets = offsets[keep]
+    points, offsets = points[keep], offsets[keep]
     facts["matches"] = float(len(offsets))
     if len(offsets) < MIN_MATCHES:
         return warnings, facts
     moving = offsets[np.abs(offsets[:, 0]) > 0.5]
     negative = float(np.mean(moving[:, 0] < 0)) if len(moving) else 0.0
-    vertical = float(np.median(np.abs(offsets[:, 1])))
-    facts.update(negative_disparity_fraction=negative, median_vertical_offset_px=vertical)
+    limit = max(MAX_VERTICAL_PX, MAX_VERTICAL_PER_WIDTH * W)
+    consistent, vertical = vertical_consensus(points, offsets, (W, H), limit)
+    facts.update(negative_disparity_fraction=negative, consistent_matches=float(consistent.sum()))
     if len(moving) >= MIN_MATCHES and negative > SWAPPED_FRACTION:
         warnings.append(
             f"left and right look swapped ({negative:.0%} of the feature matches have negative disparity); "
             "pass the left camera's image first"
         )
-    if vertical > max(MAX_VERTICAL_PX, MAX_VERTICAL_PER_WIDTH * W):
+    if consistent.sum() < MIN_CONSISTENT:
+        return warnings, facts
+    facts["median_vertical_offset_px"] = vertical
+    if vertical > limit:
         warnings.append(
-            f"the pair is not rectified: feature matches differ by {vertical:.1f} px vertically (median); rectify it "
-            "first, or use the essential-matrix path (stereocalib.refine.refine(..., rectified=False))"
+            f"the pair is not rectified: {int(consistent.sum())} consistent feature matches differ by {vertical:.1f} "
+            "px vertically (median); rectify it first with its calibration (e.g. OpenCV stereoRectify): "
+            "calibrating a raw rig (`stereocalib predict --raw LEFT RIGHT`) is not available yet"
         )
     return warnings, facts
+
+
+def scene_warnings(left: np.ndarray, right: np.ndarray, rig) -> tuple[list[str], dict]:
+    """The warning for a pair (H, W, 3 uint8) whose scene is not a forward road view, judged with ``rig``'s
+    intrinsics, baseline and pose as the prior (:func:`stereocalib.refine.refiner.scene_view`: no ground plane
+    below the horizon, or one plane filling the view), and the measured values behind it (for ``diagnostics``).
+    The text has no per-pair numbers, so a sequence's frames share one line. Nothing without finite fx, fy, u0, v0
+    and a positive baseline. When it fires, the caller widens the network's :data:`SCENE_WIDENED` sigmas by
+    :data:`SCENE_SIGMA_FACTOR` (:func:`stereocalib.inference.uncertainty.widened`)."""
+    from stereocalib.refine.refiner import scene_view
+
+    intrinsics = (rig.fx, rig.fy, rig.u0, rig.v0, rig.baseline)
+    if not all(math.isfinite(x) for x in intrinsics) or min(rig.fx, rig.fy, rig.baseline) <= 0:
+        return [], {}
+    view, _ = scene_view(left, right, rig)
+    facts = view.facts()
+    if view.road:
+        return [], facts
+    if view.kind == "looking down":
+        what = "a camera looking down: one plane fills the view"
+    elif view.plane_fill >= PLANE_FILLS_VIEW:
+        what = "indoor or close range: a wall fills the view"
+    else:
+        what = "indoor or close range: no ground plane below the horizon"
+    warning = (
+        f"the scene is not a forward road view ({what}): the network was trained on streets; its baseline and "
+        f"height sigmas are widened by {SCENE_SIGMA_FACTOR:g}x"
+    )
+    return [warning], facts
+
+
+def scene_checked(left: np.ndarray, right: np.ndarray, calibration):
+    """:func:`scene_warnings` for a network estimate (a ``Calibration``, its rig as the prior): (the estimate, with
+    its :data:`SCENE_WIDENED` network sigmas widened by :data:`SCENE_SIGMA_FACTOR` when the warning fires; the
+    warnings; the facts)."""
+    from stereocalib.inference.uncertainty import widened
+
+    found, facts = scene_warnings(left, right, calibration.rig)
+    if found:
+        calibration = widened(calibration, SCENE_WIDENED, SCENE_SIGMA_FACTOR)
+    return calibration, found, facts
 
 
 def estimate_warnings(calibrator, calibration) -> list[str]:

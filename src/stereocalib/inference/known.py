@@ -98,23 +98,29 @@ def unit_warnings(known: Mapping[str, float], width: int) -> list[str]:
     return found
 
 
+#: The values a result takes from the network unless known: what a contradicted network would still decide.
+NETWORK_DECIDES = ("fx", "fy", "u0", "v0", "baseline")
+
+
 def contradiction_warnings(
     network: Mapping[str, float], sigma: Mapping[str, float], known: Mapping[str, float]
 ) -> list[str]:
     """One warning per known value that the network's own estimate misses by more than CONTRADICTION_SIGMAS of
-    its sigma (same units): the images may not be the ones the calibration belongs to (resized, cropped), or the
-    scene is unlike the training streets, and the network's other values are suspect too."""
+    its sigma (same units), while some of NETWORK_DECIDES still come from the network: the images may not be the
+    ones the calibration belongs to (resized, cropped), or the scene is unlike the training streets, and those
+    values are suspect too. With all of them known the network decides nothing that matters: no warning."""
+    suspect = [n for n in NETWORK_DECIDES if n not in known]
     found = []
     for name, value in known.items():
         estimate, s = network.get(name, math.nan), sigma.get(name, math.nan)
-        if not (math.isfinite(estimate) and math.isfinite(s) and s > 0):
+        if not (suspect and math.isfinite(estimate) and math.isfinite(s) and s > 0):
             continue
         if abs(estimate - value) > CONTRADICTION_SIGMAS * s:
             unit, scale = (" deg", 180 / math.pi) if name in ANGLES else (f" {UNITS[name]}", 1.0)
             found.append(
                 f"the network's {name} ({estimate * scale:.4g}{unit}) contradicts the known {value * scale:.4g}{unit} "
                 f"(more than {CONTRADICTION_SIGMAS:g} sigma off): are the images resized or cropped from the "
-                "calibrated ones? The known value is used; the network's other values are suspect"
+                f"calibrated ones? The known value is used; {', '.join(suspect)} from the network are suspect"
             )
     return found
 

@@ -19,6 +19,10 @@ roll) combines three parts in quadrature, sigma_p = sqrt(validation_p^2 + domain
 Without validation statistics (a training checkpoint loaded without validation data), the validation part is
 the spread of the training labels (the error of knowing only the prior), an upper bound.
 
+A scene unlike the training data (not a forward road view: :func:`stereocalib.inference.checks.scene_warnings`)
+widens the network's baseline and height sigmas by a measured factor (:func:`widened`); the growth goes into the
+domain part, since it is the same bias in every frame of such a scene.
+
 Fusing the frames of a sequence: values by inverse-variance weights w_i (normalised to sum 1;
 :func:`stereocalib.core.fusion.fuse_many`). The fused variance is that of the weighted mean when the mirror
 parts m_i are independent and the validation parts v_i correlate with rho between frames of one drive:
@@ -163,3 +167,28 @@ def fuse_frames(
         independent = np.sum(w**2 * (s_i**2 - rho * v_i**2))  # m_i^2 + (1 - rho) v_i^2, as s_i^2 = m_i^2 + v_i^2
         out_sigma[name] = math.sqrt(birge**2 * float(independent) + rho * float(np.sum(w * v_i)) ** 2)
     return fused, out_sigma
+
+
+def widened(calibration, names: Sequence[str], factor: float):
+    """``calibration`` (a :class:`~stereocalib.inference.calibration.Calibration`) with the sigmas of ``names`` that
+    come from the network multiplied by ``factor``: the domain part grows, sqrt((factor sigma)^2 - v^2 - m^2), so
+    that the total is ``factor`` times the old one. Known values and geometric results keep theirs;
+    ``diagnostics["uncertainty_widened"]`` lists the factor per widened parameter."""
+    source = calibration.diagnostics.get("source", {})
+    parts = dict(calibration.diagnostics.get("uncertainty_parts", {}))
+    domain = dict(parts.get("domain", {}))
+    sigma = dict(calibration.sigma)
+    done = {}
+    for name in names:
+        s = float(sigma.get(name, math.nan))
+        if source.get(name) != "network" or not math.isfinite(s) or s <= 0:
+            continue
+        others = s**2 - float(domain.get(name, 0.0)) ** 2
+        sigma[name] = factor * s
+        domain[name] = math.sqrt(max(sigma[name] ** 2 - others, 0.0))
+        done[name] = factor
+    if not done:
+        return calibration
+    parts["domain"] = domain
+    diagnostics = {**calibration.diagnostics, "uncertainty_parts": parts, "uncertainty_widened": done}
+    return calibration.replace(sigma=sigma, diagnostics=diagnostics)

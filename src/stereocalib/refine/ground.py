@@ -16,6 +16,11 @@ which is what RANSAC and the least-squares refit fit: disparity noise is roughly
 residual there is the right one to threshold (a metric one over-weights far points). Every plane hypothesis
 whose normal lies more than ``max_tilt`` from the prior's up direction is rejected ("upright camera" prior),
 so a facade cannot win. The metric residual (m) of the inlier points is reported beside the pixel one.
+
+Not every scene is a forward road view. :func:`classify_scene` fits both the upright ground and the dominant plane
+at any orientation (``fit_ground(..., upright=False)``) and says which kind of view the disparity map shows: a road
+(an upright ground below the horizon, and no other plane filling the view), a camera looking down at a plane that
+fills the view (a stereo head over a table: its pose is that plane's, any pitch), or neither (indoor, close range).
 """
 
 from __future__ import annotations
@@ -30,6 +35,14 @@ from stereocalib.core.params import GROUND_POSE
 
 #: Model error added (in quadrature) to the fit's statistical sigma: roads are not exact planes.
 MODEL_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radians(0.2), "tz": 0.02}
+#: Largest angle (deg) between a plane's normal and the prior's up for it to count as the road: the upright fit's own
+#: tolerance (``fit_ground``'s ``max_tilt_deg``). On 44 road pairs (KITTI 00 and 06, Karlsruhe, 12 synthetic drives,
+#: the bundled example) the dominant plane, where one was found, lay 0.3-6.1 deg from the network's up.
+ROAD_TILT_DEG = 15.0
+#: Share of the valid disparities on one tilted plane above which that plane fills the view: synthetic table tops
+#: seen from above hold 1.0 of them (real ones carry objects, hence well below); the tilted dominant planes of the
+#: indoor Middlebury pairs (walls, a motorcycle's side) 0.42-0.45. (A road may hold up to 0.87, but it is not tilted.)
+PLANE_FILLS_VIEW = 0.6
 
 
 def up_normal(pitch: float, roll: float) -> np.ndarray:
@@ -119,6 +132,7 @@ def fit_ground(
     max_residual: float = 0.75,
     correlated_pixels: float = 25.0,
     seed: int = 0,
+    upright: bool = True,
 ) -> GroundEstimate:
     """RANSAC ground plane of a disparity map (px, HxW, NaN invalid) with ``rig``'s fx, fy, u0, v0, baseline.
 
@@ -132,6 +146,10 @@ def fit_ground(
     points or inliers, low inlier ratio, no upright plane, sigma(pitch) over ``max_sigma_pitch_deg``, an RMS
     residual over ``max_residual`` m) returns
     the prior's pitch, roll and tz with ``reliable`` False and the reason.
+
+    ``upright`` False fits the dominant plane at any orientation instead: every valid pixel of the image takes part,
+    no tilt is rejected, and the pose is that of a camera whose ground that plane is (a table seen from above: pitch
+    near 90 deg); ``inlier_ratio`` is then its share of all valid pixels (see :func:`classify_scene`).
     """
     disparity = np.asarray(disparity, dtype=np.float64)
     H, W = disparity.shape
@@ -141,7 +159,8 @@ def fit_ground(
     cos_tilt = math.cos(math.radians(max_tilt_deg))
 
     v_horizon = v0 - fy * math.tan(pitch0)
-    row0 = int(min(H, max(0, math.ceil(v_horizon + horizon_margin * H))))
+    row0 = int(min(H, max(0, math.ceil(v_horizon + horizon_margin * H)))) if upright else 0
+    region = "below the horizon" if upright else "in the image"
     vv, uu = np.mgrid[row0:H, 0:W]
     d = disparity[row0:H]
     valid = np.isfinite(d) & (d > 0)
@@ -149,7 +168,7 @@ def fit_ground(
     if n_points < min_points:
         return _fallback(
             rig,
-            f"too few valid disparities below the horizon ({n_points} < {min_points}): no textured ground visible",
+            f"too few valid disparities {region} ({n_points} < {min_points}): no textured ground visible",
             n_points=n_points,
         )
     a = (uu[valid] - u0) / fx
@@ -165,12 +184,11 @@ def fit_ground(
     good = np.abs(det) > 1e-9
     k = np.linalg.solve(As[good], ds[good][..., None])[..., 0]
     normals, heights = plane_from_coefficients(k, fx, b)
-    upright = (normals @ up0 >= cos_tilt) & (heights > 0) & (heights <= max_height)
-    if not upright.any():
-        return _fallback(
-            rig, f"no plane within {max_tilt_deg:g} deg of the upright prior: no ground visible", n_points=n_points
-        )
-    k = k[upright]
+    accepted = (heights > 0) & (heights <= max_height) & ((normals @ up0 >= cos_tilt) if upright else True)
+    if not accepted.any():
+        what = f"within {max_tilt_deg:g} deg of the upright prior" if upright else f"within {max_height:g} m"
+        return _fallback(rig, f"no plane {what}: no ground visible", n_points=n_points)
+    k = k[accepted]
     scores = _inlier_mask(k, A[sub], dv[sub], tol_px, tol_rel).sum(axis=1)
     best = k[int(np.argmax(scores))]
 
@@ -216,7 +234,7 @@ def fit_ground(
     stat = np.sqrt(np.diag(J @ cov_k @ J.T))
     sigma = {name: float(math.hypot(s, MODEL_SIGMA[name])) for name, s in zip(GROUND_POSE, stat)}
 
-    if normal @ up0 < cos_tilt or not 0 < height <= max_height:
+    if (upright and normal @ up0 < cos_tilt) or not 0 < height <= max_height:
         return _fallback(
             rig, f"refitted plane leaves the upright prior or lies {height:.1f} m below the camera", **stats
         )
@@ -239,3 +257,72 @@ def fit_ground(
     rows, cols = vv[valid][inl], uu[valid][inl]
     mask[rows, cols] = True
     return GroundEstimate(pitch, roll, float(height), reliable=True, reason="", sigma=sigma, inliers=mask, **stats)
+
+
+@dataclass(frozen=True)
+class SceneView:
+    """What kind of view a disparity map shows (:func:`classify_scene`).
+
+    kind: "road" (an upright ground plane below the horizon, and no tilted plane filling the view), "looking down"
+    (a plane fills the view, tilted more than :data:`ROAD_TILT_DEG` from the prior's up, nearer at the bottom of the
+    image: a camera looking down at a table or the floor) or "no road" (no upright ground found: indoor, close
+    range, or a wall filling the view); reason: one phrase saying why ("" for a road); ground: the upright fit;
+    plane: the dominant plane at any orientation, its pose that of a camera whose ground it is; plane_tilt_deg: the
+    angle between its normal and the prior's up (deg; NaN if no plane); plane_fill: its share of the valid
+    disparities.
+    """
+
+    kind: str
+    reason: str
+    ground: GroundEstimate
+    plane: GroundEstimate
+    plane_tilt_deg: float
+    plane_fill: float
+
+    @property
+    def road(self) -> bool:
+        return self.kind == "road"
+
+    def facts(self) -> dict[str, float | str]:
+        """Plain values for ``diagnostics`` (angles in deg, the plane's height in m at the prior's baseline)."""
+        return {
+            "scene": self.kind,
+            "ground_found": float(self.ground.reliable),
+            "ground_inlier_ratio": self.ground.inlier_ratio,
+            "plane_tilt_deg": self.plane_tilt_deg,
+            "plane_fill": self.plane_fill,
+            "plane_pitch_deg": math.degrees(self.plane.pitch) if self.plane.reliable else math.nan,
+            "plane_roll_deg": math.degrees(self.plane.roll) if self.plane.reliable else math.nan,
+            "plane_height_m": self.plane.tz if self.plane.reliable else math.nan,
+        }
+
+
+def classify_scene(disparity: np.ndarray, rig: StereoRig, **options) -> SceneView:
+    """The kind of view a disparity map (px, HxW, NaN invalid) shows, seen with ``rig``'s intrinsics, baseline and
+    (upright prior) pitch and roll; ``options``: keywords of :func:`fit_ground` for both fits.
+
+    The upright fit looks for the road below the prior's horizon; the dominant plane is fitted over the whole image
+    at any orientation and any distance. A plane that fills the view (:data:`PLANE_FILLS_VIEW`), lies more than
+    :data:`ROAD_TILT_DEG` from the prior's up and is nearer at the image bottom (its up normal has a positive z_cam
+    component, so disparity grows downwards, as on any ground below a camera pitched less than 90 deg) is a ground
+    the camera looks down at; one that is not (a wall) or no upright ground at all means "no road".
+    """
+    ground = fit_ground(disparity, rig, **options)
+    plane = fit_ground(disparity, rig, **{**options, "upright": False, "max_height": math.inf})
+    up = up_normal(_finite_or_zero(rig.pitch), _finite_or_zero(rig.roll))
+    tilt, fill, normal = math.nan, 0.0, np.zeros(3)
+    if plane.reliable:
+        normal = up_normal(plane.pitch, plane.roll)
+        tilt = math.degrees(math.acos(float(np.clip(normal @ up, -1.0, 1.0))))
+        fill = plane.inlier_ratio
+    fills = plane.reliable and fill >= PLANE_FILLS_VIEW and tilt > ROAD_TILT_DEG
+    if fills and normal[2] > 0:
+        kind = "looking down"
+        reason = f"one plane holds {fill:.0%} of the view, {tilt:.0f} deg from the road's up, nearer at the bottom"
+    elif fills:
+        kind, reason = "no road", f"one plane holds {fill:.0%} of the view, {tilt:.0f} deg from the road's up (a wall)"
+    elif not ground.reliable:
+        kind, reason = "no road", f"no ground plane below the horizon ({ground.reason})"
+    else:
+        kind, reason = "road", ""
+    return SceneView(kind, reason, ground, plane, tilt, fill)

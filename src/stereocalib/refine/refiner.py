@@ -8,6 +8,11 @@ pair: essential matrix -> the right camera's rotation and translation direction 
 reported in ``diagnostics["right_camera"]``, to be trusted when ``diagnostics["essential"]["reliable"]``
 (pitch, yaw, roll in rad; tx, ty, tz in m, scaled by the prior
 baseline). Whenever the evidence is weak the prior is kept and a warning says why.
+
+Not every rectified pair is a road view: a quick low-resolution look (:func:`scene_view`) classifies the scene first
+(:func:`stereocalib.refine.ground.classify_scene`). A camera looking down at a plane that fills the view (a stereo
+head over a table) gets its pitch, roll and height from that plane at any orientation, with a warning, instead of an
+upright road fit that finds nothing or a spurious plane.
 """
 
 from __future__ import annotations
@@ -24,11 +29,22 @@ from stereocalib.core.fusion import fuse, fuse_many
 from stereocalib.core.params import GROUND_POSE, RIG_FIELDS, STEREO
 from stereocalib.errors import StereocalibError
 from stereocalib.refine.essential import estimate_relative_pose
-from stereocalib.refine.ground import fit_ground
+from stereocalib.refine.ground import PLANE_FILLS_VIEW, SceneView, classify_scene, fit_ground
 from stereocalib.refine.stereo import as_uint8, compute_disparity, max_disparity_from_rig
 
 GROUND_PARAMS: tuple[str, ...] = GROUND_POSE
 NEEDED: tuple[str, ...] = STEREO
+#: Width (px) the scene is classified at (:func:`scene_view`): planes need no detail, and at this width the SGBM pass
+#: and both plane fits took a median 87 ms on a KITTI pair (1241x376; the shared 2-core machine).
+PROBE_WIDTH = 256
+#: Largest disparity the scene probe searches, as a share of the image width, whatever the prior's baseline says:
+#: a table 0.8 m below a 12 cm rig with a 65 deg field of view shows 0.10-0.13 W; 31 road pairs' 90th-percentile
+#: disparities were 0.01-0.11 W.
+PROBE_RANGE = 0.25
+#: Percentile of the probe's disparities taken as the scene's largest, and the margin put on it for the
+#: full-resolution search of a camera looking down (the prior's 3 m minimum depth is a road's, not a table's).
+PROBE_TOP_PERCENTILE = 99.0
+LOOKING_DOWN_RANGE_MARGIN = 1.25
 
 
 @dataclass
@@ -92,6 +108,82 @@ def prior_intrinsic_sigma(pitch: float, tz: float, prior: StereoRig, prior_sigma
     }
 
 
+def scene_view(left, right, prior: StereoRig, **options) -> tuple[SceneView, float]:
+    """The kind of view a rectified pair shows, from a disparity map at :data:`PROBE_WIDTH` px searched up to
+    :data:`PROBE_RANGE` of the width (:func:`stereocalib.refine.ground.classify_scene` with ``prior``'s
+    intrinsics, baseline and upright pose; ``options``: keywords of ``fit_ground``), and the scene's largest
+    disparity in the caller's pixels (the :data:`PROBE_TOP_PERCENTILE` percentile; NaN if nothing matched)."""
+    import cv2
+
+    left, right = as_uint8(left), as_uint8(right)
+    H, W = left.shape[:2]
+    scale = min(1.0, PROBE_WIDTH / W)
+    size = (max(1, round(W * scale)), max(1, round(H * scale)))
+    if scale < 1.0:
+        left, right = (cv2.resize(x, size, interpolation=cv2.INTER_AREA) for x in (left, right))
+    disparity = compute_disparity(left, right, max_disparity=PROBE_RANGE * size[0], upsample=False)
+    view = classify_scene(disparity, prior.resized((W, H), size), **options)
+    valid = disparity[np.isfinite(disparity)]
+    largest = float(np.percentile(valid, PROBE_TOP_PERCENTILE)) * W / size[0] if valid.size else math.nan
+    return view, largest
+
+
+def _ground_report(ground, model: str) -> dict[str, Any]:
+    return {
+        "model": model,
+        "reliable": ground.reliable,
+        "reason": ground.reason,
+        "pitch": ground.pitch,
+        "roll": ground.roll,
+        "tz": ground.tz,
+        "inlier_ratio": ground.inlier_ratio,
+        "residual_m": ground.residual,
+        "residual_px": ground.residual_px,
+        "n_points": ground.n_points,
+        "n_inliers": ground.n_inliers,
+        "sigma": dict(ground.sigma),
+    }
+
+
+def _refine_looking_down(left, right, prior, prior_sigma, ref, view, largest, min_depth, upsample, ground_options):
+    """A camera looking down at a plane that fills the view: pitch, roll and tz of that plane at any orientation
+    (full resolution, searched up to the probe's largest disparity), not fused with the prior, whose road-view pose
+    says nothing here; the prior's intrinsic and baseline sigmas are added to the fit's. tz is at the prior's
+    baseline. -> (pose values, sigmas, disparity map, diagnostics, warnings) as :func:`_refine_ground`."""
+    t0 = time.perf_counter()
+    search = max_disparity_from_rig(prior, min_depth)
+    if math.isfinite(largest):
+        search = max(search, LOOKING_DOWN_RANGE_MARGIN * largest)
+    disparity = compute_disparity(left, right, max_disparity=search, upsample=upsample)
+    t1 = time.perf_counter()
+    options = {**(ground_options or {}), "upright": False, "max_height": math.inf}
+    plane = fit_ground(disparity, prior, **options)
+    diagnostics: dict[str, Any] = dict(
+        seconds_matching=t1 - t0,
+        seconds_ground=time.perf_counter() - t1,
+        valid_fraction=float(np.isfinite(disparity).mean()),
+        ground=_ground_report(plane, "dominant plane (camera looking down)"),
+        scene=view.facts(),
+    )
+    if ref is not None:
+        diagnostics["disparity"] = disparity_proxy(disparity, *ref)
+    prior_pose = {k: getattr(prior, k) for k in GROUND_PARAMS}
+    kept = {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}
+    head = f"the scene is not a forward road view: the camera looks down at a plane ({view.reason})"
+    if not plane.reliable or plane.inlier_ratio < PLANE_FILLS_VIEW:
+        why = plane.reason or f"it holds only {plane.inlier_ratio:.0%} of the view at full resolution"
+        diagnostics["ground"]["reliable"] = False
+        warning = f"{head}, but its fit failed ({why}); pitch, roll and tz kept from the prior"
+        return prior_pose, kept, disparity, diagnostics, [warning]
+    added = prior_intrinsic_sigma(plane.pitch, plane.tz, prior, prior_sigma)
+    sigma = {k: math.hypot(s, added.get(k, 0.0)) for k, s in plane.sigma.items()}
+    warning = (
+        f"{head}: pitch {math.degrees(plane.pitch):.1f} deg, roll {math.degrees(plane.roll):.1f} deg and height "
+        f"{plane.tz:.2f} m (at the prior's baseline of {prior.baseline:.3g} m) are that plane's, not a road's"
+    )
+    return plane.values(), sigma, disparity, diagnostics, [warning]
+
+
 def _refine_ground(
     left,
     right,
@@ -102,7 +194,13 @@ def _refine_ground(
     upsample: bool | None,
     ground_options: dict[str, Any] | None,
 ):
-    """Disparity, ground fit and fusion -> (pose values, sigmas, disparity map, diagnostics, warnings)."""
+    """Scene probe, disparity, ground fit and fusion -> (pose values, sigmas, disparity map, diagnostics,
+    warnings); a camera looking down goes to :func:`_refine_looking_down`."""
+    view, largest = scene_view(left, right, prior)
+    if view.kind == "looking down":
+        return _refine_looking_down(
+            left, right, prior, prior_sigma, ref, view, largest, min_depth, upsample, ground_options
+        )
     t0 = time.perf_counter()
     disparity = compute_disparity(
         left, right, max_disparity=max_disparity_from_rig(prior, min_depth), upsample=upsample
@@ -113,19 +211,8 @@ def _refine_ground(
         seconds_matching=t1 - t0,
         seconds_ground=time.perf_counter() - t1,
         valid_fraction=float(np.isfinite(disparity).mean()),
-        ground={
-            "reliable": ground.reliable,
-            "reason": ground.reason,
-            "pitch": ground.pitch,
-            "roll": ground.roll,
-            "tz": ground.tz,
-            "inlier_ratio": ground.inlier_ratio,
-            "residual_m": ground.residual,
-            "residual_px": ground.residual_px,
-            "n_points": ground.n_points,
-            "n_inliers": ground.n_inliers,
-            "sigma": dict(ground.sigma),
-        },
+        ground=_ground_report(ground, "upright ground plane"),
+        scene=view.facts(),
     )
     if ref is not None:
         diagnostics["disparity"] = disparity_proxy(disparity, *ref)
