@@ -288,11 +288,17 @@ def test_refine_adds_prior_intrinsic_uncertainty_to_the_ground_fit(dataset):
     def fused(prior_sigma: float, geometric_sigma: float) -> float:
         return (prior_sigma**-2 + geometric_sigma**-2) ** -0.5
 
-    assert plain.sigma["tz"] == pytest.approx(fused(1.0, g["sigma"]["tz"]), rel=1e-9)
+    from stereocalib.refine.ground import road_sigma  # what a real road adds to the reported sigma, after fusing
+
+    def reported(name: str, value: float) -> float:
+        return road_sigma({name: value})[name]
+
+    assert plain.sigma["tz"] == pytest.approx(reported("tz", fused(1.0, g["sigma"]["tz"])), rel=1e-9)
     # With an uncertain baseline, height and baseline are re-estimated jointly from their ratio (fuse_scale).
     from stereocalib.refine.refiner import fuse_scale
 
     scale = fuse_scale(tz, g["sigma"]["tz"], rig, {"tz": 1.0, "baseline": 0.1 * rig.baseline})
-    assert uncertain.sigma["tz"] == pytest.approx(scale["sigma_tz"], rel=1e-9)
+    assert uncertain.sigma["tz"] == pytest.approx(reported("tz", scale["sigma_tz"]), rel=1e-9)
     assert uncertain.rig.baseline == pytest.approx(scale["baseline"], rel=1e-9)
-    assert uncertain.sigma["pitch"] == pytest.approx(fused(0.1, math.hypot(g["sigma"]["pitch"], added_pitch)), rel=1e-9)
+    fused_pitch = fused(0.1, math.hypot(g["sigma"]["pitch"], added_pitch))
+    assert uncertain.sigma["pitch"] == pytest.approx(reported("pitch", fused_pitch), rel=1e-9)

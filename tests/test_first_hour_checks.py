@@ -180,3 +180,23 @@ def test_a_grey_image_beside_a_colour_one_is_warned():
     grey_left = np.repeat(cv2.cvtColor(left, cv2.COLOR_RGB2GRAY)[..., None], 3, axis=2)
     assert not _named(pair_warnings(grey_left, grey)[0], "same way")
     assert not _named(pair_warnings(left, right)[0], "same way")
+
+
+def test_a_ground_plane_sigma_holds_what_real_roads_add_and_a_drive_keeps_the_shared_part():
+    """Issue 29 (11): roll +0.80 / +0.92 deg off KITTI's road planes with a sigma of 0.19 deg. The reported sigma
+    of a ground-plane pose now holds the measured frame-to-frame spread of real roads (which a sequence averages)
+    and a part every frame shares (camber, grade), which no number of frames removes."""
+    import math
+
+    from stereocalib.refine.ground import ROAD_SIGMA, SHARED_SIGMA, road_sigma
+
+    fit = {"pitch": math.radians(0.05), "roll": math.radians(0.05), "tz": 0.005, "baseline": 0.01}
+    one = road_sigma(fit)
+    assert math.degrees(one["roll"]) > 0.7 and one["baseline"] == fit["baseline"]
+    for offset in (0.80, 0.92):  # the issue's two offsets are within 2 sigma of a single pair's roll
+        assert offset < 2 * math.degrees(one["roll"])
+    many = road_sigma(fit, frames=10_000)
+    for name in ("pitch", "roll", "tz"):
+        assert many[name] == pytest.approx(math.hypot(fit[name], SHARED_SIGMA[name]), rel=1e-3)
+        assert one[name] == pytest.approx(math.sqrt(fit[name] ** 2 + ROAD_SIGMA[name] ** 2 + SHARED_SIGMA[name] ** 2))
+    assert road_sigma({"tz": 0.0})["tz"] == 0.0  # a known value stays exact

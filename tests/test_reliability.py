@@ -229,8 +229,8 @@ def test_nan_predictions_give_valid_json_with_nulls(env, tmp_path, capsys):
 
 def test_killed_two_worker_generate_leaves_no_orphans_and_resumes_exactly(tmp_path):
     cmd = [sys.executable, "-m", "stereocalib", "generate", "--pairs", "60", "--size", "48x24", "--seed", "5",
-           "--workers", "2", "--quiet"]  # fmt: skip
-    killed = subprocess.Popen(cmd + ["--out", str(tmp_path / "a")], start_new_session=False)
+           "--quiet"]  # fmt: skip
+    killed = subprocess.Popen(cmd + ["--workers", "2", "--out", str(tmp_path / "a")], start_new_session=False)
     deadline = time.time() + 120
     while time.time() < deadline and len(list((tmp_path / "a" / "camera").glob("*.json"))) < 5:
         time.sleep(0.2)
@@ -243,7 +243,7 @@ def test_killed_two_worker_generate_leaves_no_orphans_and_resumes_exactly(tmp_pa
         c for c in children if Path(f"/proc/{c}").exists() and "zombie" not in Path(f"/proc/{c}/status").read_text()
     ]
     assert not alive, f"workers outlived generate: {alive}"
-    subprocess.run(cmd + ["--out", str(tmp_path / "a")], check=True, timeout=300)  # resumes without waiting
+    subprocess.run(cmd + ["--workers", "2", "--out", str(tmp_path / "a")], check=True, timeout=300)  # resumes at once
     subprocess.run(cmd + ["--out", str(tmp_path / "b"), "--workers", "1"], check=True, timeout=300)
     assert snapshot_bytes(tmp_path / "a") == snapshot_bytes(tmp_path / "b")
 

@@ -33,8 +33,32 @@ import numpy as np
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import GROUND_POSE
 
-#: Model error added (in quadrature) to the fit's statistical sigma: roads are not exact planes.
+#: Model error added (in quadrature) to the fit's statistical sigma: roads are not exact planes. This is what
+#: weighs the fit against the prior; what a real road adds to the reported sigma is :data:`ROAD_SIGMA`.
 MODEL_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radians(0.2), "tz": 0.02}
+#: What real roads add to a fit's reported sigma as an estimate of the mount pose, in two parts (:func:`road_sigma`).
+#: Per frame: the road is uneven and the body pitches and rolls on its springs. Measured as the frame-to-frame
+#: spread of the fits with the published intrinsics and baseline beyond MODEL_SIGMA (pooled std over KITTI 06, 17
+#: frames, and Karlsruhe 0023, 22 frames: pitch 0.36, roll 0.57 deg, tz 2.5 cm; `bench/ground_scatter.py`); it
+#: averages over the frames of a sequence.
+ROAD_SIGMA: dict[str, float] = {"pitch": math.radians(0.29), "roll": math.radians(0.54), "tz": 0.015}
+#: Shared by every frame of a drive, so it does not average: the road's cross slope (camber) and grade under the
+#: car differ from the plane the fit sees ahead. Two KITTI road pairs put the fit's roll +0.80 and +0.92 deg off
+#: their annotated road planes (issue 29); 0.5 deg holds both within 2 sigma. Pitch 0.2 deg and tz 1 cm: a grade
+#: change of a few tenths of a degree within the view.
+SHARED_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radians(0.5), "tz": 0.01}
+
+
+def road_sigma(sigma: dict[str, float], frames: int = 1) -> dict[str, float]:
+    """Ground-plane sigmas (pitch, roll [rad], tz [m]; a fit's or a fusion's) as the sigmas of the mount pose on a
+    real road: ROAD_SIGMA / sqrt(frames) and SHARED_SIGMA added in quadrature. A sigma of 0 (known) stays 0."""
+    out = dict(sigma)
+    for name, s in sigma.items():
+        if name in ROAD_SIGMA and math.isfinite(s) and s > 0:
+            out[name] = math.sqrt(s**2 + ROAD_SIGMA[name] ** 2 / max(frames, 1) + SHARED_SIGMA[name] ** 2)
+    return out
+
+
 #: Largest angle (deg) between a plane's normal and the prior's up for it to count as the road: the upright fit's own
 #: tolerance (``fit_ground``'s ``max_tilt_deg``). On 44 road pairs (KITTI 00 and 06, Karlsruhe, 12 synthetic drives,
 #: the bundled example) the dominant plane, where one was found, lay 0.3-6.1 deg from the network's up.

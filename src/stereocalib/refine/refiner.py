@@ -29,7 +29,7 @@ from stereocalib.core.fusion import fuse, fuse_many
 from stereocalib.core.params import GROUND_POSE, RIG_FIELDS, STEREO
 from stereocalib.errors import StereocalibError
 from stereocalib.refine.essential import estimate_relative_pose
-from stereocalib.refine.ground import PLANE_FILLS_VIEW, SceneView, classify_scene, fit_ground
+from stereocalib.refine.ground import PLANE_FILLS_VIEW, SceneView, classify_scene, fit_ground, road_sigma
 from stereocalib.refine.stereo import as_uint8, compute_disparity, max_disparity_from_rig
 
 GROUND_PARAMS: tuple[str, ...] = GROUND_POSE
@@ -223,7 +223,7 @@ def _refine_ground(
     values, sigma, scale = fuse_ground(ground.values(), dict(ground.sigma), prior, prior_sigma)
     if scale is not None:
         diagnostics["scale"] = scale
-    return values, sigma, disparity, diagnostics, []
+    return values, road_sigma(sigma), disparity, diagnostics, []
 
 
 def fuse_ground(
@@ -267,7 +267,7 @@ def refine_sequence(pairs, prior: StereoRig, prior_sigma: dict[str, float], min_
     values, sigma, scale = fuse_ground(ground, ground_sigma, prior, prior_sigma)
     if scale is not None:
         diagnostics["scale"] = scale
-    return values, sigma, diagnostics, []
+    return values, road_sigma(sigma, len(fits)), diagnostics, []
 
 
 def fuse_scale(tz_fit: float, sigma_fit: float, prior: StereoRig, prior_sigma: dict[str, float]) -> dict | None:
