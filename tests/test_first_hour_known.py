@@ -181,3 +181,27 @@ def test_every_known_subset_finishes_on_a_pair_and_a_sequence(calibrator, drive,
             _check_given(result, known, implied)
             if refine and {"fx", "baseline"} <= set(known) and "tz" not in known:
                 assert abs(result.rig.tz - rig.tz) < 0.15 * rig.tz, (names, result.rig.tz, rig.tz)
+
+
+@pytest.mark.parametrize("fmt", ["cityscapes", "kitti", "kitti-raw", "opencv", "colmap", "ros", "kalibr"])
+def test_a_calibration_file_of_every_format_calibrates_a_pair_and_a_sequence(calibrator, drive, tmp_path, fmt):
+    """--calib with the rig written in every format the package writes: the intrinsics (and where the format holds
+    it, the baseline) come back exactly in both modes, with and without the geometry, and the height is the rig's
+    when intrinsics and baseline are known."""
+    from stereocalib.inference.known import known_from_file
+    from stereocalib.io import write_calibration
+
+    frames, rig = drive
+    target = tmp_path / ("out" if fmt in ("ros", "colmap") else f"calib.{'json' if fmt == 'cityscapes' else 'yml'}")
+    if fmt in ("kitti", "kitti-raw", "kalibr"):
+        target = tmp_path / ("calib.txt" if fmt != "kalibr" else "camchain.yaml")
+    write_calibration(rig, target, fmt, width=256, height=128)
+    known = known_from_file(target)
+    assert {"fx", "fy", "u0", "v0"} <= set(known), (fmt, known)
+    for refine in (False, True):
+        pair = calibrator.predict(*frames[0], refine=refine, known=known)
+        sequence, _ = calibrator.predict_sequence(frames, progress=False, refine=refine, known=known)
+        for result in (pair, sequence):
+            _check_given(result, known, {})
+            if refine and "baseline" in known and "tz" not in known:
+                assert abs(result.rig.tz - rig.tz) < 0.15 * rig.tz, (fmt, result.rig.tz, rig.tz)
