@@ -43,6 +43,33 @@ def kitti_truth(folder: Path):
     return kitti.read(folder / "calib.txt", cameras=(0, 1))  # the grayscale pair, image_0 / image_1
 
 
+#: The real drives of ../shared/data/real: folder, frames used, grayscale pair.
+REAL_DRIVES = (("kitti_odometry_00", 11), ("kitti_odometry_06", 51), ("karlsruhe_2010_03_09_drive_0023", 64))
+#: Karlsruhe's rectified-and-cropped projection (its SOURCE.txt: P1_roi / P2_roi of calib.txt).
+KARLSRUHE = {"fx": 645.2401, "fy": 645.2401, "u0": 635.9587, "v0": 194.1291, "baseline": 368.2632 / 645.2401}
+
+
+def real_truth(folder: Path):
+    """The published rectified calibration of a real drive's grayscale pair (image_0 / image_1)."""
+    from stereocalib.core.camera import StereoRig
+
+    if folder.name.startswith("karlsruhe"):
+        return StereoRig(**KARLSRUHE)
+    return kitti_truth(folder)
+
+
+def real_jobs() -> list[tuple[str, list[tuple[str, str, str]], object]]:
+    """(name, [(frame, left path, right path)], truth) of the real drives present."""
+    jobs = []
+    for name, size in REAL_DRIVES:
+        folder = REAL / name
+        if folder.is_dir():
+            names = sorted(f.name for f in (folder / "image_0").iterdir())[:size]
+            pairs = [(n, str(folder / "image_0" / n), str(folder / "image_1" / n)) for n in names]
+            jobs.append((name, pairs, real_truth(folder)))
+    return jobs
+
+
 def run_sequence(calibrator, pairs, known: dict) -> tuple[dict, float]:
     t0 = time.perf_counter()
     result, _ = calibrator.predict_sequence(pairs, progress=False, refine=True, known=known)
@@ -55,7 +82,9 @@ def row(name: str, kind: str, truth, out: dict, seconds: float) -> dict:
     r = {"name": name, "kind": kind, "seconds": seconds, "frames": report.get("frames")}
     for n in ("fx", "u0", "v0"):
         est, true = intr[n], getattr(truth, n)
-        r[n] = {"truth": true, "estimate": est, "sigma": sigma.get(n), "error": est - true}
+        r[n] = {"truth": true, "estimate": est, "sigma": sigma.get(n), "error": est - true,
+                "statistical_sigma": report.get("statistical_sigma", {}).get(n)}  # fmt: skip
+    r["disparity_offset_px"] = report.get("disparity_offset_px")
     r["fx"]["relative_error"] = r["fx"]["error"] / r["fx"]["truth"]
     if math.isfinite(truth.tz):
         est = out["extrinsic"]["z"]
@@ -75,9 +104,27 @@ def summarise(rows: list[dict]) -> dict:
         ok = [abs(r[n]["error"]) <= k * r[n]["sigma"] for r in rows if r[n].get("sigma") is not None]
         return sum(ok) / len(ok) if ok else None
 
+    def z_scores(rows, n, key="sigma"):
+        """Error / sigma of the drives whose n the motion gave (the others report the network's prior)."""
+        return [r[n]["error"] / r[n][key] for r in rows if r["constrained"].get(n) and r[n].get(key)]
+
+    def z_summary(rows, key):
+        out = {}
+        for n in ("fx", "u0", "v0"):
+            z = z_scores(rows, n, key)
+            out[n] = {"drives": len(z), "within_1": sum(abs(x) <= 1 for x in z) / len(z) if z else None,
+                      "within_2": sum(abs(x) <= 2 for x in z) / len(z) if z else None,
+                      "within_3": sum(abs(x) <= 3 for x in z) / len(z) if z else None,
+                      "max_abs": max(map(abs, z)) if z else None}  # fmt: skip
+        return out
+
     synth = [r for r in rows if r["kind"] == "synthetic"]
     used = [r for r in synth if r["constrained"].get("fx")]
     return {
+        "z_scores": {
+            "reported sigma": z_summary(synth, "sigma"),
+            "statistical sigma": z_summary(synth, "statistical_sigma"),
+        },
         "synthetic": {
             "drives": len(synth),
             "fx_self_calibrated": len(used),
@@ -90,7 +137,20 @@ def summarise(rows: list[dict]) -> dict:
             "median_seconds": median([r["seconds"] for r in synth]),
         },
         "real": [
-            {k: r[k] for k in ("name", "frames", "fx", "u0", "v0", "rotation_deg", "constrained", "warnings")}
+            {
+                k: r.get(k)
+                for k in (
+                    "name",
+                    "frames",
+                    "fx",
+                    "u0",
+                    "v0",
+                    "rotation_deg",
+                    "constrained",
+                    "warnings",
+                    "disparity_offset_px",
+                )
+            }  # fmt: skip
             | {"seconds": r["seconds"]}
             for r in rows
             if r["kind"] == "real"
@@ -124,18 +184,34 @@ def markdown(summary: dict, machine: str) -> str:
         + " |",
         f"| median seconds a drive (network, features, adjustment, ground) | {fmt(s['median_seconds'])} |",
         "",
-        "## Real KITTI sequences (both nearly straight)",
+        "## z-scores on the synthetic drives (error / sigma, drives whose parameter the motion gave)",
         "",
-        "| sequence | frames | fx truth | fx estimate +- sigma | u0 err | v0 err | largest rotation | fx from | s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| sigma | parameter | drives | within 1 sigma | within 2 | within 3 | max abs z |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, table in summary["z_scores"].items():
+        for n, z in table.items():
+            lines.append(f"| {key} | {n} | {z['drives']} | {fmt(z['within_1'], '.2f')} | {fmt(z['within_2'], '.2f')} "
+                         f"| {fmt(z['within_3'], '.2f')} | {fmt(z['max_abs'], '.2f')} |")  # fmt: skip
+    lines += [
+        "",
+        "## Real drives (KITTI 00 and 06 nearly straight; Karlsruhe 0023 turns 90 deg)",
+        "",
+        "| sequence | frames | fx truth | fx estimate +- sigma | fx z | u0 err +- sigma | v0 err +- sigma | "
+        "disparity offset | largest rotation | fx from | s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary["real"]:
         fx = r["fx"]
         src = "drive" if r["constrained"].get("fx") else "network (warned)"
+        offset = r.get("disparity_offset_px") or {}
+        off = f"{offset['value']:+.2f} +- {offset['sigma']:.2f} px" if offset.get("sigma") else "-"
+        z = fx["error"] / fx["sigma"] if fx.get("sigma") else None
         lines.append(
             f"| {r['name']} | {r['frames']} | {fx['truth']:.1f} | {fx['estimate']:.1f} +- {fmt(fx['sigma'], '.1f')} "
-            f"| {r['u0']['error']:+.1f} | {r['v0']['error']:+.1f} | {r['rotation_deg'].get('max', 0):.2f} deg "
-            f"| {src} | {r['seconds']:.0f} |"
+            f"| {fmt(z, '+.2f')} | {r['u0']['error']:+.1f} +- {fmt(r['u0']['sigma'], '.1f')} "
+            f"| {r['v0']['error']:+.1f} +- {fmt(r['v0']['sigma'], '.1f')} | {off} "
+            f"| {r['rotation_deg'].get('max', 0):.2f} deg | {src} | {r['seconds']:.0f} |"
         )
     lines += ["", "Warnings on the real sequences:", ""]
     lines += [f"- {r['name']}: " + ("; ".join(r["warnings"]) or "none") for r in summary["real"]]
@@ -161,7 +237,10 @@ def main() -> int:
 
     calibrator = Calibrator.load()
     # The prior's identity (its weights and its sigmas): results of another prior are not resumed but redone.
-    model = hashlib.sha256((SHIPPED_DIR / META).read_bytes()).hexdigest()
+    from stereocalib.refine import selfcal as solver
+
+    # The prior's and the solver's identity (weights, sigmas, self-calibration code): other results are redone.
+    model = hashlib.sha256((SHIPPED_DIR / META).read_bytes() + Path(solver.__file__).read_bytes()).hexdigest()
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / "sequences.jsonl"
     logged = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
@@ -175,21 +254,16 @@ def main() -> int:
     for e in range(args.drives):
         ids = [f"{i:06d}" for i in range(e * FRAMES, (e + 1) * FRAMES)]
         jobs.append((f"drive-{e:02d}", "synthetic", ids))
-    for seq, size in (("kitti_odometry_00", 11), ("kitti_odometry_06", 51)):
-        if (REAL / seq).is_dir():
-            jobs.append((seq, "real", size))
+    real = {name: (pairs, truth) for name, pairs, truth in real_jobs()}
+    jobs += [(name, "real", None) for name in real]
     for name, kind, what in jobs:
         if name in done:
             continue
         if kind == "synthetic":
-            pairs = [(i, data / "left" / f"{i}.png", data / "right" / f"{i}.png") for i in what]
+            pairs = [(i, str(data / "left" / f"{i}.png"), str(data / "right" / f"{i}.png")) for i in what]
             truth = truth_of_pair(data / "camera" / f"{what[0]}.json")
         else:
-            folder = REAL / name
-            names = sorted(f.name for f in (folder / "image_0").iterdir())[:what]
-            pairs = [(n, folder / "image_0" / n, folder / "image_1" / n) for n in names]
-            truth = kitti_truth(folder)
-        pairs = [(n, str(a), str(b)) for n, a, b in pairs]
+            pairs, truth = real[name]
         out, seconds = run_sequence(calibrator, pairs, {"baseline": truth.baseline})
         r = row(name, kind, truth, out, seconds) | {"model": model}
         with log.open("a") as f:

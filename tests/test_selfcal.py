@@ -17,10 +17,11 @@ PRIOR = {"fx": 455.0, "fy": 455.0, "u0": 622.0, "v0": 191.0}  # the network's ki
 PRIOR_SIGMA = {"fx": 250.0, "fy": 250.0, "u0": 30.0, "v0": 20.0}
 
 
-def drive(turn_deg: float, frames: int = 12, noise: float = 0.3, seed: int = 0, points: int = 1500):
+def drive(turn_deg: float, frames: int = 12, noise: float = 0.3, seed: int = 0, points: int = 1500, doffs=0.0):
     """Stereo features of a drive through random 3D points, projected exactly (plus Gaussian noise [px]) by the
     TRUTH camera; the rig turns by ``turn_deg`` in total over the middle third of the frames, 1.5 m per frame.
-    Each 3D point carries one random descriptor, so matching works as on images."""
+    Each 3D point carries one random descriptor, so matching works as on images. ``doffs`` [px] shifts every right
+    keypoint (a rectification with a residual toe-in)."""
     g = np.random.default_rng(seed)
     world = np.column_stack([g.uniform(-30, 30, points), g.uniform(-8, 1.6, points), g.uniform(-20, 80, points)])
     descriptors = g.normal(size=(points, 128)).astype(np.float32)
@@ -35,7 +36,7 @@ def drive(turn_deg: float, frames: int = 12, noise: float = 0.3, seed: int = 0, 
         Z = np.maximum(X[:, 2], 1e-6)
         u = TRUTH["fx"] * X[:, 0] / Z + TRUTH["u0"]
         v = TRUTH["fy"] * X[:, 1] / Z + TRUTH["v0"]
-        ur = u - TRUTH["fx"] * BASELINE / Z
+        ur = u - TRUTH["fx"] * BASELINE / Z + doffs
         seen = np.flatnonzero((X[:, 2] > 1.5) & (u > 0) & (u < W) & (v > 0) & (v < H) & (ur > 0))
         left = np.column_stack([u[seen], v[seen]]) + g.normal(0, noise, (len(seen), 2))
         right = np.column_stack([ur[seen], v[seen]]) + g.normal(0, noise, (len(seen), 2))
@@ -53,9 +54,22 @@ def test_a_turning_drive_gives_the_intrinsics(turning):
     assert abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.003  # from a prior 35 % off
     assert abs(r.values["u0"] - TRUTH["u0"]) < 1.0 and abs(r.values["v0"] - TRUTH["v0"]) < 1.5
     assert all(r.constrained.values()) and r.warnings == []
-    assert abs(r.values["fx"] - TRUTH["fx"]) < 4 * r.sigma["fx"] < 0.01 * TRUTH["fx"]
+    statistical = r.diagnostics["statistical_sigma"]["fx"]  # what an exact drive's errors follow
+    assert abs(r.values["fx"] - TRUTH["fx"]) < 4 * statistical < 0.01 * TRUTH["fx"]
+    assert r.sigma["fx"] > statistical  # the reported sigma adds what real drives showed
     assert r.data_sigma["fx"] < 0.01 * TRUTH["fx"]
     assert r.diagnostics["rotation_deg"]["max"] > 5.0
+
+
+def test_a_disparity_offset_is_measured_and_does_not_bias_the_principal_point():
+    """A real rig's residual toe-in adds a constant to every disparity (Karlsruhe: 1.6 px). Held at 0 it biased u0
+    by +22 px on both real turns of issue 30; measured, it comes back and u0 stays right."""
+    r = self_calibrate(drive(45.0, doffs=1.5), PRIOR, PRIOR_SIGMA, W)
+    offset = r.diagnostics["disparity_offset_px"]
+    assert abs(offset["value"] - 1.5) < max(3 * offset["sigma"], 0.05), offset
+    assert abs(r.values["u0"] - TRUTH["u0"]) < 1.5 and abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.005
+    held = self_calibrate(drive(45.0, doffs=1.5), PRIOR, PRIOR_SIGMA, W, doffs_sigma=0.0)
+    assert abs(held.values["u0"] - TRUTH["u0"]) > 3 * abs(r.values["u0"] - TRUTH["u0"])  # the old model's bias
 
 
 @pytest.mark.parametrize("turn_deg", [0.0, 6.0])  # 6 deg over 4 frames: 1.5 deg a pair, adjusted, then refused

@@ -32,11 +32,12 @@ def small_problem():
     """A real adjustment problem from an exact drive (noise 0.3 px), cut to 12 points a pair so that its dense
     Jacobian is small: (problem, x) near the solution, the free intrinsics with priors."""
     frames = drive(45.0, frames=6, points=600)
-    start = (TRUTH["fx"] * 1.02, 1.0, TRUTH["u0"] + 3, TRUTH["v0"] - 2)
+    start = (TRUTH["fx"] * 1.02, 1.0, TRUTH["u0"] + 3, TRUTH["v0"] - 2, 0.3)
     pairs, _ = selfcal.select_pairs(frames, start)
     for p in pairs:
         p.subset(np.arange(min(12, len(p.first))))
     prior = {n: (TRUTH[n], PRIOR_SIGMA[n]) for n in ("fx", "u0", "v0")} | {"aspect": (1.0, selfcal.ASPECT_SIGMA)}
+    prior |= {"doffs": (0.0, 1.0)}
     problem = selfcal._problem(pairs, list(selfcal.INTRINSICS), {}, prior)
     return problem, selfcal._initial_vector(problem, pairs, start)
 

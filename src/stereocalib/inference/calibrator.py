@@ -637,8 +637,9 @@ class Calibrator:
         elif self_calibrate:
             features = sequence_features(usable, progress, doffs)
             fused = self_calibrated(fused, features, known, constraints.get("square_pixels", False), progress)
-        if refine:
-            fused = sequence_refined(fused, usable, doffs)
+        if refine:  # with the disparity offset the drive measured, when it is clear (selfcal.DOFFS_REPORTED_PX)
+            offset = fused.diagnostics.get("self_calibration", {}).get("disparity_offset_px", {})
+            fused = sequence_refined(fused, usable, doffs + (offset["value"] if offset.get("significant") else 0.0))
         if doffs:
             fused = fused.with_diagnostics(doffs_px=float(doffs))
         return self._with_rectification_health(fused, usable, features, doffs), frames

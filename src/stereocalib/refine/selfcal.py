@@ -10,12 +10,14 @@ by descriptor and kept by a fundamental-matrix RANSAC, which needs no intrinsics
 both frames gives eight image coordinates.
 
 Model, with the baseline as the unit of length (translations are in baselines; metric scale comes later from a
-known or estimated baseline): a point's parameters are its left position (u, v) and disparity d in frame i, so in
-frame i's optical frame X = (u - u0) / d, Y = (v - v0) / (a d), Z = fx / d with a = fy / fx; frame j sees
-R X + t. The unknowns are the shared intrinsics (fx, a, u0, v0), one motion (rotation vector, t) per frame pair
-and three parameters per point. Prior values (the network's, with its sigmas) enter as residuals
-(value - prior) / sigma; known values are held fixed; the aspect a has a prior of 1 +- ``ASPECT_SIGMA`` (square
-pixels) unless fy is known or pixels are declared square (a = 1 exactly).
+known or estimated baseline): a point's parameters are its normalised left coordinates (x, y) = (X / Z, Y / Z)
+and inverse depth w = 1 / Z in frame i; its pixels are u = fx x + u0, v = a fx y + v0 with a = fy / fx, in the
+right camera (one baseline along x) u_r = fx (x - w) + u0 + doffs; frame j sees R X + t. ``doffs`` is the pair's
+disparity offset: a residual toe-in of the rectification or unequal principal points, which real rigs have and
+rendered ones do not (see DOFFS_SIGMA). The unknowns are the shared intrinsics (fx, a, u0, v0, doffs), one motion
+(rotation vector, t) per frame pair and three parameters per point. Prior values (the network's, with its sigmas)
+enter as residuals (value - prior) / sigma; known values are held fixed; the aspect a has a prior of 1 +-
+``ASPECT_SIGMA`` (square pixels) unless fy is known or pixels are declared square (a = 1 exactly).
 
 Solver: Levenberg-Marquardt with central-difference Jacobians (one pair of residual evaluations per column kind,
 whatever the number of points), points and then motions eliminated by their Schur complements, so each step
@@ -86,7 +88,21 @@ PROFILE_STEP = 0.04
 PROFILE_RANGE = (0.6, 1.7)
 PROFILE_POINTS = 80
 
-INTRINSICS = ("fx", "aspect", "u0", "v0")
+INTRINSICS = ("fx", "aspect", "u0", "v0", "doffs")
+#: Prior sigma [px] of the pair's disparity offset ``doffs``: what a rectified pair's residual toe-in (a rotation
+#: of the right camera about the vertical axis, doffs = fx x angle) or unequal principal points add to every
+#: disparity. Free by default: on the real Karlsruhe drive it comes out 1.60 +- 0.06 px, and held at 0 it pushed
+#: u0 +22 px off (a disparity offset moves u0 by about 13 px per px there); rendered drives have none.
+DOFFS_SIGMA = 1.0
+#: Relative sigma of a self-calibrated focal length that real drives add beyond the adjustment's statistics (added in
+#: quadrature; ``statistical_sigma`` in the diagnostics is without it): the rms of the fx errors measured on real
+#: turning drives so far, Karlsruhe 0023 +5.8 % (statistical sigma 0.07 %) and a KITTI turn +0.2 % (issue 30), so
+#: n = 2 and a cause not found (neither a residual distortion k1 nor a free aspect moved Karlsruhe's fx; COLMAP on
+#: the same frames is +2.9 to +3.9 % off too). Rendered drives have no such error (fx median 0.27 %).
+REAL_DRIVE_FOCAL_SIGMA = 0.041
+#: A measured disparity offset [px] above this (and above 3 sigma) is reported and used by the sequence's ground
+#: plane: 0.3 px is a 10 % depth error at a disparity of 3 px (about 130 m for KITTI's rig).
+DOFFS_REPORTED_PX = 0.3
 #: Observation keys are frame * KEY_STRIDE + keypoint index.
 KEY_STRIDE = 1 << 32
 
@@ -232,24 +248,46 @@ def rotation_angles_deg(rotvecs: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
 
 
-def _triangulate(intrinsics, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Points (N, 3) in the left optical frame [baselines] from left pixels (u, v) and disparities d [px]."""
-    fx, aspect, u0, v0 = intrinsics
-    return np.stack([(u - u0) / d, (v - v0) / (aspect * d), fx / d], axis=1)
+def _pixels(intrinsics, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (u, v) of normalised coordinates (x, y) = (X / Z, Y / Z): fx, fy = aspect fx, the principal point."""
+    fx, aspect, u0, v0 = intrinsics[:4]
+    return fx * x + u0, aspect * fx * y + v0
+
+
+def _normalised(intrinsics, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`_pixels`."""
+    fx, aspect, u0, v0 = intrinsics[:4]
+    return (u - u0) / fx, (v - v0) / (aspect * fx)
+
+
+def _points_from_pixels(intrinsics, first: np.ndarray) -> np.ndarray:
+    """Point parameters (N, 3) [x, y, w]: normalised left coordinates and inverse depth w = 1 / Z [1 / baselines]
+    from frame-i observations (N, 4) [u_left, v_left, u_right, v_right] (w from the rectified disparity, with the
+    disparity offset ``doffs`` of the intrinsics removed)."""
+    doffs = intrinsics[4]
+    x, y = _normalised(intrinsics, first[:, 0], (first[:, 1] + first[:, 3]) / 2)
+    x_right, _ = _normalised(intrinsics, first[:, 2] - doffs, (first[:, 1] + first[:, 3]) / 2)
+    return np.stack([x, y, np.maximum(x - x_right, 1e-4)], axis=1)
 
 
 def project_pair(intrinsics, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
-    """Predicted observations of points (u, v, d in frame i) in frames i and j: two (N, 4) arrays
-    [u_left, v_left, u_right, v_right]. intrinsics: (fx, aspect, u0, v0); motions: (P, 6) rotation vector and
-    translation [baselines] from frame i's optical frame to frame j's."""
-    fx, aspect, u0, v0 = intrinsics
-    u, v, d = points.T
-    X = _triangulate(intrinsics, u, v, d)
+    """Predicted observations of points ([x, y, w] in frame i: :func:`_points_from_pixels`) in frames i and j:
+    two (N, 4) arrays [u_left, v_left, u_right, v_right]. intrinsics: (fx, aspect, u0, v0, doffs); the right
+    camera sits one baseline along the optical x axis, its pixels shifted by doffs; motions: (P, 6) rotation
+    vector and translation [baselines] from frame i's optical frame to frame j's."""
+    doffs = intrinsics[4]
+    x, y, w = points.T
+    X = np.stack([x / w, y / w, 1.0 / w], axis=1)
     R = rotation_matrices(motions[:, :3])[pair_index]
     Xj = np.einsum("nab,nb->na", R, X) + motions[pair_index, 3:]
     z = np.where(np.abs(Xj[:, 2]) < 1e-9, 1e-9, Xj[:, 2])
-    uj, vj, dj = fx * Xj[:, 0] / z + u0, aspect * fx * Xj[:, 1] / z + v0, fx / z
-    return np.stack([u, v, u - d, v], axis=1), np.stack([uj, vj, uj - dj, vj], axis=1)
+    xj, yj, wj = Xj[:, 0] / z, Xj[:, 1] / z, 1.0 / z
+    out = []
+    for xs, ys, ws in ((x, y, w), (xj, yj, wj)):
+        u_left, v_left = _pixels(intrinsics, xs, ys)
+        u_right, v_right = _pixels(intrinsics, xs - ws, ys)
+        out.append(np.stack([u_left, v_left, u_right + doffs, v_right], axis=1))
+    return out[0], out[1]
 
 
 @dataclass
@@ -473,9 +511,9 @@ def _intrinsic_information(problem: _Problem, normal: _Normal) -> np.ndarray:
 def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
     """Motion of frame i to frame j by PnP from frame i's triangulated points, and its mean squared residual
     (capped at 100 px^2 a point)."""
-    fx, aspect, u0, v0 = intrinsics
-    u, v = pair.first[:, 0], (pair.first[:, 1] + pair.first[:, 3]) / 2
-    X = _triangulate(intrinsics, u, v, pair.first[:, 0] - pair.first[:, 2])
+    fx, aspect, u0, v0 = intrinsics[:4]
+    x, y, w = _points_from_pixels(intrinsics, pair.first).T
+    X = np.stack([x / w, y / w, 1.0 / w], axis=1)
     K = np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]])
     seen = pair.second[:, :2].copy()
     # RANSAC (threshold 1 % of the image width: the prior intrinsics may be far off), then all points refined.
@@ -494,8 +532,8 @@ def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
 
 def _focal_guess(pairs: Sequence[FramePair], intrinsics) -> float:
     """The focal length of ``FOCAL_GRID`` x prior fx whose PnP motions explain the pairs best."""
-    fx, aspect, u0, v0 = intrinsics
-    costs = [sum(_initial_motion(p, (fx * s, aspect, u0, v0))[1] for p in pairs) for s in FOCAL_GRID]
+    fx, *rest = intrinsics
+    costs = [sum(_initial_motion(p, (fx * s, *rest))[1] for p in pairs) for s in FOCAL_GRID]
     return float(fx * FOCAL_GRID[int(np.argmin(costs))])
 
 
@@ -574,8 +612,7 @@ def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> _Problem:
 def _initial_vector(problem: _Problem, pairs: Sequence[FramePair], intrinsics) -> np.ndarray:
     values = dict(zip(INTRINSICS, intrinsics))
     motions = np.concatenate([_initial_motion(p, intrinsics)[0] for p in pairs])
-    f = problem.first
-    points = np.stack([f[:, 0], (f[:, 1] + f[:, 3]) / 2, f[:, 0] - f[:, 2]], axis=1)
+    points = _points_from_pixels(intrinsics, problem.first)
     return np.concatenate([[values[n] for n in problem.free], motions, points.ravel()])
 
 
@@ -622,6 +659,7 @@ def self_calibrate(
     known: Mapping[str, float] | None = None,
     square_pixels: bool = False,
     stage: Callable[[str], None] | None = None,
+    doffs_sigma: float = DOFFS_SIGMA,
 ) -> SelfCalibration:
     """Intrinsics (fx, fy, u0, v0 at the images' resolution) from the stereo features of a drive's frames, in
     order. prior / prior_sigma: the network's values and 1-sigmas (section-1 units); width: the images' [px];
@@ -635,7 +673,7 @@ def self_calibrate(
     names = ("fx", "fy", "u0", "v0")
     start = {n: float(known.get(n, prior[n])) for n in names}
     start_aspect = start["fy"] / start["fx"] if "fy" in known and "fx" in known else 1.0
-    intrinsics = (start["fx"], start_aspect, start["u0"], start["v0"])
+    intrinsics = (start["fx"], start_aspect, start["u0"], start["v0"], 0.0)
     if all(n in known for n in ("fx", "u0", "v0")) and ("fy" in known or square_pixels):
         return SelfCalibration(  # nothing left to calibrate: the motion is not needed
             values=start,
@@ -699,6 +737,10 @@ def self_calibrate(
         fixed["aspect"] = start_aspect
     else:
         prior_terms["aspect"] = (1.0, ASPECT_SIGMA)
+    if doffs_sigma > 0:
+        prior_terms["doffs"] = (0.0, doffs_sigma)
+    else:
+        fixed["doffs"] = 0.0
     free = [n for n in INTRINSICS if n not in fixed]
 
     # The start. The joint cost has shallow local minima, and a motion started in the wrong basin bends the
@@ -772,6 +814,10 @@ def self_calibrate(
     fy_known = "fy" in known
     for table, cov in ((sigma, posterior), (data_sigma, data)):
         table["fy"] = 0.0 if fy_known else out["fy"] * math.hypot(table["fx"] / out["fx"], marginal(cov, "aspect"))
+    statistical = dict(sigma)
+    for n in ("fx", "fy"):  # what real drives add beyond the statistics (REAL_DRIVE_FOCAL_SIGMA)
+        if sigma[n] > 0:
+            sigma[n] = math.hypot(sigma[n], REAL_DRIVE_FOCAL_SIGMA * out[n])
 
     constrained, warnings = {}, list(split_warning)
     for n in names:
@@ -797,7 +843,18 @@ def self_calibrate(
             f"{max_rot:.1f} deg; a turn is needed); {'they come' if len(loose) > 1 else 'it comes'} from the network "
             "with its sigma"
         )
+    offset = {"value": float(values["doffs"]), "sigma": marginal(posterior, "doffs")}
+    offset["significant"] = bool(abs(offset["value"]) > max(3 * offset["sigma"], DOFFS_REPORTED_PX))
+    if offset["significant"]:
+        toe_in = math.degrees(math.atan2(offset["value"], out["fx"]))
+        warnings.append(
+            f"the pair's disparities are offset by {offset['value']:+.2f} +- {offset['sigma']:.2f} px (a residual "
+            f"toe-in of the rectification, {toe_in:+.3f} deg, or unequal principal points): measured by the drive "
+            "and taken out of its geometry; far depths from other tools are biased by it"
+        )
     diagnostics.update(
+        statistical_sigma=statistical,
+        disparity_offset_px=offset,
         points=int(len(problem.first)),
         outliers=int((~inlier).sum()),
         dropped_pairs=[[pairs[k].i, pairs[k].j] for k in np.flatnonzero(bad_pairs)],
