@@ -72,6 +72,25 @@ def test_a_disparity_offset_is_measured_and_does_not_bias_the_principal_point():
     assert abs(held.values["u0"] - TRUTH["u0"]) > 3 * abs(r.values["u0"] - TRUTH["u0"])  # the old model's bias
 
 
+def test_a_frozen_frame_is_named_and_left_out():
+    """Bad input of issue 30: a sequence with a frame repeated (a frozen camera) says so and still calibrates."""
+    frames = drive(45.0)
+    frames = frames[:6] + [frames[5], frames[5]] + frames[6:]
+    r = self_calibrate(frames, PRIOR, PRIOR_SIGMA, W)
+    assert any("repeat the frame before them" in w and "frames 6, 7" in w for w in r.warnings), r.warnings
+    assert r.constrained["fx"] and abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.005
+
+
+def test_frames_out_of_order_still_calibrate():
+    """Bad input of issue 30: frames are paired by the points they share, not by their names, so a shuffled drive
+    whose frames still overlap gives the same intrinsics (one that breaks apart is warned, see the two-drives test)."""
+    frames = drive(45.0, frames=12)
+    shuffled = [frames[k] for k in (0, 6, 1, 11, 7, 2, 10, 5, 8, 3, 9, 4)]
+    r = self_calibrate(shuffled, PRIOR, PRIOR_SIGMA, W)
+    assert r.constrained["fx"] and abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.005
+    assert abs(r.values["u0"] - TRUTH["u0"]) < 2.0
+
+
 @pytest.mark.parametrize("turn_deg", [0.0, 6.0])  # 6 deg over 4 frames: 1.5 deg a pair, adjusted, then refused
 def test_a_straight_drive_warns_and_keeps_the_prior(turn_deg):
     r = self_calibrate(drive(turn_deg), PRIOR, PRIOR_SIGMA, W)

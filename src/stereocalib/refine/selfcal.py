@@ -55,6 +55,8 @@ MAX_GAP = 4
 #: Matches (four views each) a frame pair needs to be used; pairs with more keep a random ``MAX_POINTS`` of them.
 MIN_PAIR_POINTS = 20
 MAX_POINTS = 250
+#: Two frames whose keypoints all lie within this [px] of each other are one image twice (a frozen camera).
+REPEAT_PX = 0.01
 #: Frame pairs the bundle adjustment needs.
 MIN_PAIRS = 3
 #: Prior sigma of the aspect fy / fx (square pixels, to a fraction of a percent on real sensors).
@@ -588,6 +590,21 @@ def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[Fra
     return chosen, tried
 
 
+def _without_repeats(frames: Sequence[StereoFeatures]) -> tuple[list[StereoFeatures], list[int]]:
+    """The frames without those whose keypoints repeat the previous kept frame's (same count, every left keypoint
+    within REPEAT_PX): a frozen camera adds no motion, and a partner that shares every point would be chosen
+    over the real next frame. -> (kept frames, indices of the repeats)."""
+    kept, repeats = [], []
+    for index, frame in enumerate(frames):
+        last = kept[-1] if kept else None
+        if (last is not None and len(frame.left) == len(last.left) and len(frame.left)
+                and np.abs(frame.left - last.left).max() <= REPEAT_PX):  # fmt: skip
+            repeats.append(index)
+        else:
+            kept.append(frame)
+    return kept, repeats
+
+
 def _longest_chain(pairs: Sequence[FramePair]) -> tuple[list[FramePair], list[tuple[int, int]]]:
     """The pairs of the longest run of frames linked by shared points, and every run's (first, last) frame."""
     parts: list[list[FramePair]] = []
@@ -684,14 +701,21 @@ def self_calibrate(
             diagnostics={"frames": len(frames), "pairs": 0, "skipped": "all intrinsics known", "seconds": 0.0},
         )
 
+    frames, repeats = _without_repeats(frames)
     pairs, tried = select_pairs(frames, intrinsics)
     pairs, parts = _longest_chain(pairs)
     split_warning = []
+    if repeats:
+        split_warning.append(
+            f"{len(repeats)} frame(s) repeat the frame before them exactly (a frozen camera or a duplicated file: "
+            f"frames {', '.join(map(str, repeats[:5]))}{' ...' if len(repeats) > 5 else ''}); left out of the "
+            "self-calibration"
+        )
     if len(parts) > 1:
         split_warning.append(
             f"the sequence breaks into {len(parts)} parts that share no scene points (frames "
             + ", ".join(f"{a}-{b}" for a, b in parts)
-            + "): two drives or two rigs? Only the longest part is self-calibrated"
+            + "): two drives, two rigs, or frames out of order? Only the longest part is self-calibrated"
         )
     rotations = [p.rotation_deg for p in pairs]
     diagnostics: dict = {
