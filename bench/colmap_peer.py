@@ -34,7 +34,7 @@ MODELS = ("SIMPLE_RADIAL", "SIMPLE_PINHOLE", "PINHOLE")
 OVERLAP = 10
 
 
-def colmap_camera(images: list[Path], model: str, threads: int = 2) -> dict:
+def colmap_camera(images: list[Path], model: str, threads: int = 1) -> dict:
     """Run pycolmap on ``images`` (one folder's files) with one shared camera of ``model``: the camera's fx, fy,
     u0, v0 (COLMAP's pixel centres are at +0.5: converted to ours), extra parameters, registered images, seconds."""
     import pycolmap
@@ -180,7 +180,7 @@ def main() -> int:
         "# COLMAP beside the self-calibration, same frames",
         "",
         f"Command: `python bench/colmap_peer.py`; machine: {args.machine}; pycolmap {pycolmap.__version__} "
-        "(CPU, 2 threads). COLMAP sees the left images only (monocular SfM, one shared camera); ours sees the "
+        "(CPU, 1 thread). COLMAP sees the left images only (monocular SfM, one shared camera); ours sees the "
         "stereo pairs (`bench/selfcal.py`, shipped prior, baseline known). One run each.",
         "",
         "## Rendered turning drives",
