@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stereocalib.refine import selfcal
-from test_selfcal import PRIOR_SIGMA, TRUTH, drive
+from test_selfcal import PRIOR, PRIOR_SIGMA, TRUTH, W, drive
 
 
 def _toy_problem(n_pairs=3, counts=(2, 3, 0)):
@@ -90,3 +90,16 @@ def test_the_schur_step_is_the_dense_damped_gauss_newton_step(small_problem, dam
     k = problem.k
     np.testing.assert_allclose(step[:k], dense[:k], rtol=1e-4, atol=1e-6 * np.abs(dense[:k]).max())
     np.testing.assert_allclose(step, dense, rtol=1e-3, atol=1e-5 * np.abs(dense).max())
+
+
+def test_the_statistical_sigmas_hold_over_seeds():
+    """z-scores over several seeds of an exact drive (0.3 px noise), not one seed's margin: the errors of fx, u0
+    and v0 over their statistical sigmas stay within 3.5 and most within 2 (a sigma 2x too small fails)."""
+    z = []
+    for seed in range(6):
+        r = selfcal.self_calibrate(drive(45.0, seed=seed), PRIOR, PRIOR_SIGMA, W)
+        sigma = r.diagnostics["statistical_sigma"]
+        z += [(r.values[n] - TRUTH[n]) / sigma[n] for n in ("fx", "u0", "v0")]
+    z = np.abs(np.array(z))
+    assert z.max() < 3.5, z.round(2)
+    assert np.mean(z <= 2.0) >= 0.8, z.round(2)

@@ -650,9 +650,13 @@ def _subset(problem: _Problem, x: np.ndarray, keep: np.ndarray) -> tuple[_Proble
     return sub, np.concatenate([head, points.ravel()])
 
 
-def _noise(r: np.ndarray) -> float:
-    """Robust (MAD) standard deviation of residuals [px], at least 0.05 px."""
-    return max(1.4826 * float(np.median(np.abs(r))), 0.05)
+def _noise(r: np.ndarray, parameters: int = 0) -> float:
+    """Robust (MAD) standard deviation of the observations' noise [px] from the residuals ``r`` of a fit with
+    ``parameters`` unknowns, at least 0.05 px. Fitted residuals are smaller than the noise: their variance is
+    sigma^2 (n - p) / n, and each point's three parameters take 3 of its 8 coordinates (a factor 1.26 on sigma)."""
+    n = r.size
+    dof = math.sqrt(n / (n - parameters)) if 0 <= parameters < n else 1.0
+    return max(1.4826 * float(np.median(np.abs(r))) * dof, 0.05)
 
 
 def _inverse(information: np.ndarray) -> np.ndarray:
@@ -786,14 +790,14 @@ def self_calibrate(
     # Noise from the residuals; pairs that fit badly (a wrong motion or wrong matches) and outlying points are
     # dropped; then the final solve at that noise.
     r = problem.residuals(x)
-    noise = _noise(r)
+    noise = _noise(r, x.size)
     per_pair = np.array([np.median(np.abs(r[problem.pair_index == p])) for p in range(problem.n_pairs)])
     bad_pairs = per_pair > BAD_PAIR_FACTOR * np.median(per_pair)
     inlier = np.all(np.abs(r) < OUTLIER_SIGMAS * noise, axis=1) & ~bad_pairs[problem.pair_index]
     problem, x = _subset(problem, x, inlier)
     x, _, _ = _adjust(problem, x, noise)
     r = problem.residuals(x)
-    noise = _noise(r)
+    noise = _noise(r, x.size)
     x, _, normal = _adjust(problem, x, noise)
     r = problem.residuals(x)
 
