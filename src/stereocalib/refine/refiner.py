@@ -158,15 +158,7 @@ def _refine_looking_down(left, right, prior, prior_sigma, ref, view, largest, mi
     t1 = time.perf_counter()
     options = {**(ground_options or {}), "upright": False, "max_height": math.inf}
     plane = fit_ground(disparity, prior, **options)
-    diagnostics: dict[str, Any] = dict(
-        seconds_matching=t1 - t0,
-        seconds_ground=time.perf_counter() - t1,
-        valid_fraction=float(np.isfinite(disparity).mean()),
-        ground=_ground_report(plane, "dominant plane (camera looking down)"),
-        scene=view.facts(),
-    )
-    if ref is not None:
-        diagnostics["disparity"] = disparity_proxy(disparity, *ref)
+    diagnostics = _fit_diagnostics(disparity, plane, "dominant plane (camera looking down)", view, ref, t0, t1)
     prior_pose = {k: getattr(prior, k) for k in GROUND_PARAMS}
     kept = {k: prior_sigma.get(k, math.nan) for k in GROUND_PARAMS}
     head = f"the scene is not a forward road view: the camera looks down at a plane ({view.reason})"
@@ -182,6 +174,22 @@ def _refine_looking_down(left, right, prior, prior_sigma, ref, view, largest, mi
         f"{plane.tz:.2f} m (at the prior's baseline of {prior.baseline:.3g} m) are that plane's, not a road's"
     )
     return plane.values(), sigma, disparity, diagnostics, [warning]
+
+
+def _fit_diagnostics(disparity, plane, model: str, view, ref, t0: float, t1: float) -> dict[str, Any]:
+    """The diagnostics of one plane fit: matching and fitting times [s] (started at t0, fit from t1), the valid
+    disparity fraction, the fit (:func:`_ground_report` with its ``model`` name), the scene probe's facts and, with
+    a reference pixel ``ref``, its disparity."""
+    diagnostics: dict[str, Any] = dict(
+        seconds_matching=t1 - t0,
+        seconds_ground=time.perf_counter() - t1,
+        valid_fraction=float(np.isfinite(disparity).mean()),
+        ground=_ground_report(plane, model),
+        scene=view.facts(),
+    )
+    if ref is not None:
+        diagnostics["disparity"] = disparity_proxy(disparity, *ref)
+    return diagnostics
 
 
 def _refine_ground(
@@ -207,15 +215,7 @@ def _refine_ground(
     )
     t1 = time.perf_counter()
     ground = fit_ground(disparity, prior, **(ground_options or {}))
-    diagnostics: dict[str, Any] = dict(
-        seconds_matching=t1 - t0,
-        seconds_ground=time.perf_counter() - t1,
-        valid_fraction=float(np.isfinite(disparity).mean()),
-        ground=_ground_report(ground, "upright ground plane"),
-        scene=view.facts(),
-    )
-    if ref is not None:
-        diagnostics["disparity"] = disparity_proxy(disparity, *ref)
+    diagnostics = _fit_diagnostics(disparity, ground, "upright ground plane", view, ref, t0, t1)
     prior_pose = {k: getattr(prior, k) for k in GROUND_PARAMS}
     if not ground.reliable:
         warning = f"ground-plane fit not used ({ground.reason}); pitch, roll and tz kept from the prior"
