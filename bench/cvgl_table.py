@@ -5,8 +5,9 @@
 Puts each given evaluation (a folder with ``metrics.json``; default: the shipped recipe retrained on the paper's
 protocol by ``python bench/scale.py --protocol cvgl-frames --cell cvgl-lite0 --config
 bench/ablation/abl-pretrained.yaml --backbone efficientnet_lite0 --input-size 112x112 --epochs 30``, and the
-benchmark's own cvgl-frames cells) beside the paper's best method per parameter, in the paper's metric (signed
-mean error over mean |truth|, truncated to 3 decimals) and in the honest NMAE (mean |error| over mean |truth|).
+benchmark's own cvgl-frames cells) beside the paper's best method per parameter, in the paper's metric (the mean
+|error| over the *signed* mean of the truth, truncated to 3 decimals) and in the honest NMAE (mean |error| over
+mean |truth|).
 A parameter counts as met when |signed| is at or below the paper's best |signed|. Written to
 ``bench/results/cvgl_table/table.md``.
 """
@@ -52,10 +53,11 @@ def main() -> int:
             + f" | {len(met)} / {len(PAPER_PARAMS)} |")  # fmt: skip
         lines.append(f"| {name} | honest NMAE | " + " | ".join(f"{honest[q]:.3f}" for q in PAPER_PARAMS) + " | |")
     text = (
-        "Command: `python bench/cvgl_table.py`. The paper's metric is a signed mean: errors of opposite sign cancel, "
-        "so an estimator that is right on average scores near 0 however large its errors are (u0 and v0 of a "
-        "centred camera; ty, whose truth averages near 0, divides by a near-zero mean). The honest NMAE is the "
-        "mean |error| over the mean |truth|.\n\n" + "\n".join(lines) + "\n"
+        "Command: `python bench/cvgl_table.py`. The paper's metric divides the mean |error| by the signed mean of "
+        "the truth: a parameter with negative values gets a negative score, and one whose truth changes sign "
+        "(ty, averaging near 0) divides by a near-zero mean, so its score says nothing about its errors; where the "
+        "truth keeps one sign it equals the honest NMAE (mean |error| over mean |truth|) up to the sign. A "
+        "parameter counts as met when |score| is at or below the paper's best |score|.\n\n" + "\n".join(lines) + "\n"
     )
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "table.md", text)
