@@ -54,23 +54,17 @@ def _matrix(text: str, source: str, key: str) -> np.ndarray:
     return k
 
 
-def _count(value: str, source: str, key: str) -> int:
+def _number(value: str, source: str, key: str, count: bool = False) -> float:
+    """A field's finite number; with ``count``, a whole number of pixels (1 to 1,000,000). One-line errors."""
+    kind = "a whole number" if count else "a number"
     try:
-        n = int(value)
+        x = int(value) if count else float(value)
     except ValueError:
-        raise StereocalibError(f"{source}: field '{key}' must be a whole number, got {value[:20]!r}") from None
-    if not 0 < n <= 1_000_000:
-        raise StereocalibError(f"{source}: field '{key}' must be a positive number of pixels, got {n}")
-    return n
-
-
-def _finite(value: str, source: str, key: str) -> float:
-    try:
-        x = float(value)
-    except ValueError:
-        raise StereocalibError(f"{source}: field '{key}' must be a number, got {value[:20]!r}") from None
+        raise StereocalibError(f"{source}: field '{key}' must be {kind}, got {value[:20]!r}") from None
     if not math.isfinite(x):
         raise StereocalibError(f"{source}: field '{key}' must be a finite number, got {value[:20]!r}")
+    if count and not 0 < x <= 1_000_000:
+        raise StereocalibError(f"{source}: field '{key}' must be a positive number of pixels, got {x}")
     return x
 
 
@@ -86,12 +80,12 @@ def loads_calib(text: str, source: str = "calib.txt") -> MiddleburyCalib:
         raise StereocalibError(f"{source}: missing {', '.join(missing)} (not a Middlebury 2014/2021 calib.txt?)")
     cam0 = _matrix(fields["cam0"], source, "cam0")
     _matrix(fields["cam1"], source, "cam1")
-    doffs = _finite(fields["doffs"], source, "doffs")
-    baseline_mm = _finite(fields["baseline"], source, "baseline")
+    doffs = _number(fields["doffs"], source, "doffs")
+    baseline_mm = _number(fields["baseline"], source, "baseline")
     if baseline_mm <= 0:
         raise StereocalibError(f"{source}: field 'baseline' must be > 0 (mm), got {fields['baseline']}")
-    width, height = _count(fields["width"], source, "width"), _count(fields["height"], source, "height")
-    ndisp = _count(fields["ndisp"], source, "ndisp") if "ndisp" in fields else None
+    width, height = (int(_number(fields[k], source, k, count=True)) for k in ("width", "height"))
+    ndisp = int(_number(fields["ndisp"], source, "ndisp", count=True)) if "ndisp" in fields else None
     extra = {"image_width": width, "image_height": height, "doffs_px": doffs}
     if ndisp is not None:
         extra["ndisp"] = ndisp
