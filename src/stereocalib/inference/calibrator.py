@@ -237,6 +237,7 @@ def self_calibrated(
         square_pixels=square_pixels,
         stage=stage,
     )
+    bar.update(bar.total - bar.n)  # steps it skipped (nothing left to calibrate, a straight drive) count as done
     bar.close()
     used = [n for n in names if result.constrained[n]]
     source = {**estimate.diagnostics.get("source", {}), **dict.fromkeys(used, "drive (self-calibration)")}
