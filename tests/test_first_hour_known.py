@@ -205,3 +205,15 @@ def test_a_calibration_file_of_every_format_calibrates_a_pair_and_a_sequence(cal
             _check_given(result, known, {})
             if refine and "baseline" in known and "tz" not in known:
                 assert abs(result.rig.tz - rig.tz) < 0.15 * rig.tz, (fmt, result.rig.tz, rig.tz)
+
+
+def test_a_contradiction_is_said_only_while_the_network_still_decides_something():
+    """With fx, fy, u0, v0 and the baseline all known the network decides nothing that matters: no warning (a
+    real KITTI pair with its calibration stays quiet); with the baseline still the network's, the warning names it."""
+    from stereocalib.inference.known import contradiction_warnings
+
+    network, sigma = {"fx": 245.0, "fy": 245.0, "u0": 600.0, "v0": 180.0}, {"fx": 50.0, "fy": 50.0}
+    everything = {"fx": 718.9, "fy": 718.9, "u0": 607.2, "v0": 185.2, "baseline": 0.537}
+    assert contradiction_warnings(network, sigma, everything) == []
+    found = contradiction_warnings(network, sigma, {"fx": 718.9, "fy": 718.9, "u0": 607.2, "v0": 185.2})
+    assert len(found) == 2 and all("baseline from the network are suspect" in w for w in found)
