@@ -49,12 +49,7 @@ def check_known(values: Mapping[str, float], what: str = "known values") -> dict
             raise StereocalibError(
                 f"{what}: unknown parameter {key!r}; known ones: {', '.join(RIG_FIELDS)} (and height = tz)"
             )
-        try:
-            number = float(value)
-        except (TypeError, ValueError):
-            raise StereocalibError(f"{what}: {key}={value!r} is not a number") from None
-        if not math.isfinite(number):
-            raise StereocalibError(f"{what}: {key}={value} is not a finite number")
+        number = _finite(key, value, what)
         if name in POSITIVE and number <= 0:
             raise StereocalibError(f"{what}: {key}={value} must be > 0")
         if name in out and out[name] != number:
@@ -169,12 +164,17 @@ def known_from_file(path: str | os.PathLike) -> dict[str, float]:
 
 def check_doffs(value: float, what: str = "known values") -> float:
     """A right-camera principal-point offset ``doffs`` (px): a finite number."""
+    return _finite(DOFFS, value, what)
+
+
+def _finite(key: str, value, what: str) -> float:
+    """``value`` of the known value ``key`` as a finite float, or a one-line StereocalibError naming ``what``."""
     try:
         number = float(value)
     except (TypeError, ValueError):
-        raise StereocalibError(f"{what}: doffs={value!r} is not a number") from None
+        raise StereocalibError(f"{what}: {key}={value!r} is not a number") from None
     if not math.isfinite(number):
-        raise StereocalibError(f"{what}: doffs={value} is not a finite number")
+        raise StereocalibError(f"{what}: {key}={value} is not a finite number")
     return number
 
 
