@@ -2,6 +2,7 @@
 and the real KITTI sequences of ../shared/data/real.
 
     python bench/selfcal.py [--drives 20] [--out bench/results/selfcal] [--work bench/work]
+    python bench/selfcal.py --seed 11 --fit-sigma --out bench/results/selfcal_sigma   # the sigmas' calibration
 
 Each drive is one episode of the ``drive`` preset (24 frames, 640x320, a turn part-way; seed 7, rigs never used
 for training), rendered by ``stereocalib generate`` (resumable). Every sequence goes through
@@ -83,7 +84,8 @@ def row(name: str, kind: str, truth, out: dict, seconds: float) -> dict:
     for n in ("fx", "u0", "v0"):
         est, true = intr[n], getattr(truth, n)
         r[n] = {"truth": true, "estimate": est, "sigma": sigma.get(n), "error": est - true,
-                "statistical_sigma": report.get("statistical_sigma", {}).get(n)}  # fmt: skip
+                "statistical_sigma": report.get("statistical_sigma", {}).get(n),
+                "uncalibrated_sigma": report.get("uncalibrated_sigma", {}).get(n)}  # fmt: skip
     r["disparity_offset_px"] = report.get("disparity_offset_px")
     r["fx"]["relative_error"] = r["fx"]["error"] / r["fx"]["truth"]
     if math.isfinite(truth.tz):
@@ -158,6 +160,33 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
+def fit_calibration(rows: list[dict]) -> dict:
+    """Maximum-likelihood (scale, floor) per intrinsic of sigma^2 = (scale x uncalibrated)^2 + floor^2 [px] over the
+    drives whose parameter the motion gave, and the z-scores the fit leaves (in-sample) - the constants
+    ``SIGMA_SCALE`` and ``SIGMA_FLOOR_PX`` of stereocalib.refine.selfcal."""
+    import numpy as np
+    from scipy.optimize import minimize
+
+    out = {}
+    for n in ("fx", "u0", "v0"):
+        pairs = [(r[n]["error"], r[n]["uncalibrated_sigma"]) for r in rows
+                 if r["constrained"].get(n) and r[n].get("uncalibrated_sigma")]  # fmt: skip
+        if len(pairs) < 5:
+            continue
+        e, s = np.array(pairs).T
+
+        def nll(p, e=e, s=s):
+            v = (np.exp(p[0]) * s) ** 2 + np.exp(p[1]) ** 2
+            return 0.5 * np.sum(e**2 / v + np.log(v))
+
+        scale, floor = np.exp(minimize(nll, [0.0, -1.0], method="Nelder-Mead").x)
+        z = np.abs(e) / np.sqrt((scale * s) ** 2 + floor**2)
+        out[n] = {"drives": len(e), "scale": float(scale), "floor_px": float(floor),
+                  "within_1": float(np.mean(z <= 1)), "within_2": float(np.mean(z <= 2)),
+                  "within_3": float(np.mean(z <= 3)), "max_abs_z": float(z.max())}  # fmt: skip
+    return out
+
+
 def markdown(summary: dict, machine: str) -> str:
     s = summary["synthetic"]
 
@@ -224,12 +253,14 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "selfcal")
     p.add_argument("--work", type=Path, default=ROOT / "bench" / "work")
     p.add_argument("--machine", default=f"{os.cpu_count()}-core CPU (this project's dev machine)")
+    p.add_argument("--seed", type=int, default=SEED, help="render seed of the synthetic drives")
+    p.add_argument("--fit-sigma", action="store_true", help="rendered drives only; fit the sigmas' calibration")
     args = p.parse_args()
 
-    data = args.work / "data" / "drives"
+    data = args.work / "data" / ("drives" if args.seed == SEED else f"drives-s{args.seed}")
     exe = Path(sys.executable).with_name("stereocalib")
     subprocess.run(
-        [exe, "generate", "--preset", "drive", "--pairs", str(FRAMES * args.drives), "--seed", str(SEED)]
+        [exe, "generate", "--preset", "drive", "--pairs", str(FRAMES * args.drives), "--seed", str(args.seed)]
         + ["--out", str(data), "--workers", "1", "--quiet"],
         check=True,
     )
@@ -254,7 +285,7 @@ def main() -> int:
     for e in range(args.drives):
         ids = [f"{i:06d}" for i in range(e * FRAMES, (e + 1) * FRAMES)]
         jobs.append((f"drive-{e:02d}", "synthetic", ids))
-    real = {name: (pairs, truth) for name, pairs, truth in real_jobs()}
+    real = {} if args.fit_sigma else {name: (pairs, truth) for name, pairs, truth in real_jobs()}
     jobs += [(name, "real", None) for name in real]
     for name, kind, what in jobs:
         if name in done:
@@ -271,6 +302,21 @@ def main() -> int:
         print(f"{name}: fx {r['fx']['estimate']:.1f} (truth {r['fx']['truth']:.1f}), {seconds:.0f} s", flush=True)
 
     rows = [json.loads(line) for line in log.read_text().splitlines()]
+    if args.fit_sigma:
+        fit = fit_calibration(rows)
+        atomic_write_text(args.out / "calibration.json", json.dumps(fit, indent=2, allow_nan=False) + "\n")
+        lines = [f"# Sigma calibration of the self-calibration (render seed {args.seed}, {len(rows)} drives)", "",
+                 f"Command: `python bench/selfcal.py --seed {args.seed} --fit-sigma --out "
+                 f"{os.path.relpath(args.out, ROOT)}`; machine: {args.machine}.",
+                 "sigma^2 = (scale x uncalibrated sigma)^2 + floor^2, maximum likelihood; z-scores in-sample.", "",
+                 "| parameter | drives | scale | floor [px] | within 1 sigma | within 2 | within 3 | max abs z |",
+                 "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for n, f in fit.items():
+            lines.append(f"| {n} | {f['drives']} | {f['scale']:.2f} | {f['floor_px']:.2f} | {f['within_1']:.2f} "
+                         f"| {f['within_2']:.2f} | {f['within_3']:.2f} | {f['max_abs_z']:.2f} |")  # fmt: skip
+        atomic_write_text(args.out / "calibration.md", "\n".join(lines) + "\n")
+        print("\n".join(lines))
+        return 0
     summary = summarise(rows)
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     atomic_write_text(args.out / "summary.md", markdown(summary, args.machine))

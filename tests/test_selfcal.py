@@ -167,3 +167,19 @@ def test_predict_on_a_rendered_sequence_folder_with_refine(tmp_path):
     result = json.loads(out.read_text())
     assert result["diagnostics"]["refine"]["frames"] >= 1
     assert "self_calibration" in result["diagnostics"]
+
+
+def test_wrong_matches_are_dropped_and_do_not_move_the_intrinsics():
+    """10 % of each frame's keypoints moved to random places (wrong matches, in both views): the matcher's gates,
+    the robust losses and the outlier cut keep fx within 0.5 % and the principal point within 2 px, and what is
+    left fits at the keypoints' noise (0.3 px)."""
+    frames = drive(45.0)
+    g = np.random.default_rng(3)
+    for f in frames:
+        bad = g.random(len(f.left)) < 0.1
+        f.left[bad] += g.uniform(-40, 40, (bad.sum(), 2))
+        f.right[bad] = f.left[bad] - g.uniform(0, 60, (bad.sum(), 1)) * [1, 0]
+    r = self_calibrate(frames, PRIOR, PRIOR_SIGMA, W)
+    assert abs(r.values["fx"] / TRUTH["fx"] - 1) < 0.005, r.values
+    assert abs(r.values["u0"] - TRUTH["u0"]) < 2.0 and abs(r.values["v0"] - TRUTH["v0"]) < 2.0, r.values
+    assert r.diagnostics["outliers"] > 0 and r.diagnostics["rms_px"] < 0.4, r.diagnostics

@@ -103,3 +103,44 @@ def test_the_statistical_sigmas_hold_over_seeds():
     z = np.abs(np.array(z))
     assert z.max() < 3.5, z.round(2)
     assert np.mean(z <= 2.0) >= 0.8, z.round(2)
+
+
+def _final_normal(frames):
+    """The normal equations of a turning drive's final solve, and the problem (the intrinsics free, with priors)."""
+    start = (TRUTH["fx"], 1.0, TRUTH["u0"], TRUTH["v0"], 0.0)
+    pairs, _ = selfcal.select_pairs(frames, start)
+    prior = {n: (TRUTH[n], PRIOR_SIGMA[n]) for n in ("fx", "u0", "v0")} | {"aspect": (1.0, selfcal.ASPECT_SIGMA)}
+    problem = selfcal._problem(pairs, ["fx", "aspect", "u0", "v0"], {"doffs": 0.0}, prior)
+    x, _, _ = selfcal._adjust(problem, selfcal._initial_vector(problem, pairs, start), 0.3)
+    return problem, selfcal._adjust(problem, x, 0.3)[2]
+
+
+def test_the_pairs_scores_sum_to_the_priors_pull_at_the_optimum():
+    problem, normal = _final_normal(drive(45.0, seed=1))
+    scores = selfcal._pair_scores(problem, normal)
+    total = scores.sum(axis=0) + normal.prior_gradient
+    assert np.all(np.abs(total) < 1e-2 * np.sqrt(np.sum(scores**2, axis=0))), total
+
+
+def test_the_sandwich_agrees_with_the_formal_covariance_when_the_noise_model_holds():
+    """Gaussian noise of the assumed size, independent pairs: the pairs' scatter says what the curvature says."""
+    ratios = []
+    for seed in range(3):
+        problem, normal = _final_normal(drive(45.0, seed=seed))
+        formal = np.diag(selfcal._inverse(selfcal._intrinsic_information(problem, normal)))
+        ratios.append(np.sqrt(np.diag(selfcal._sandwich_covariance(problem, normal)) / formal))
+    ratio = np.median(ratios, axis=0)
+    assert np.all((ratio > 0.6) & (ratio < 1.7)), ratio
+
+
+def test_the_sandwich_grows_when_the_pairs_disagree():
+    """A disparity offset that changes from frame to frame (what no model term absorbs) makes the pairs pull the
+    principal point different ways: the sandwich sees it, the formal covariance (noise only) does not."""
+    frames = drive(45.0, seed=1)
+    g = np.random.default_rng(5)
+    for f in frames:
+        f.right[:, 0] += g.normal(0, 1.5)
+    problem, normal = _final_normal(frames)
+    formal = np.diag(selfcal._inverse(selfcal._intrinsic_information(problem, normal)))
+    sandwich = np.diag(selfcal._sandwich_covariance(problem, normal))
+    assert np.sqrt(sandwich[2] / formal[2]) > 2.0, (sandwich, formal)  # u0

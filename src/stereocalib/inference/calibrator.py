@@ -221,7 +221,7 @@ def self_calibrated(
 
     from stereocalib.refine.selfcal import self_calibrate
 
-    bar = tqdm(total=4, disable=not progress, file=sys.stderr, desc="self-calibration", unit="step")
+    bar = tqdm(total=3, disable=not progress, file=sys.stderr, desc="self-calibration", unit="step")
 
     def stage(name: str) -> None:
         bar.set_postfix_str(name)

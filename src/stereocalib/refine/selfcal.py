@@ -25,9 +25,9 @@ solves a system over the intrinsics alone. It starts from an fx profile of held 
 a Cauchy loss, drops badly fitting pairs and outlying points, and ends under a Huber loss. scipy's
 ``least_squares`` (trf, sparse Jacobian, lsmr) was tried first and stopped 1.6 % off in fx on an exact drive: its
 inexact inner solve copes badly with the dense intrinsics block (docs/design.md section 6). The information of the
-intrinsics is that Schur complement at the solution (noise estimated from the residuals), checked by a jackknife
-over groups of pairs; how much of it the motion supplies, the observability, is ``data_sigma``: each intrinsic's
-sigma with its own prior taken out.
+intrinsics is that Schur complement at the solution (noise estimated from the residuals), checked by the sandwich
+covariance of the pairs' scores and calibrated on rendered drives (``SIGMA_SCALE``); how much of it the motion
+supplies, the observability, is ``data_sigma``: each intrinsic's sigma with its own prior taken out.
 """
 
 from __future__ import annotations
@@ -73,8 +73,14 @@ MAX_DATA_SIGMA = 0.05
 MIN_ROTATION_DEG = 2.0
 #: A pair whose median |residual| exceeds this multiple of the pairs' median is dropped (wrong motion or matches).
 BAD_PAIR_FACTOR = 3.0
-#: Groups of pairs of the jackknife that checks the formal sigmas.
-JACKKNIFE_GROUPS = 5
+#: The sigmas' calibration on rendered turning drives: the statistical variance (the larger of the formal and the
+#: sandwich covariance) becomes (SIGMA_SCALE x sigma)^2 + SIGMA_FLOOR_PX^2 [px]. Fitted by maximum likelihood by
+#: ``python bench/selfcal.py --seed 11 --fit-sigma`` on 20 drives of render seed 11 (bench/results/selfcal_sigma/);
+#: checked on the 20 drives of seed 7 by ``bench/selfcal.py``. Both resampling estimates of the scatter (a 5-group
+#: jackknife over pairs and the sandwich) fall short of the errors: what every pair of a drive shares (the
+#: rendering's and the matcher's systematic errors) no resampling of pairs can see; the floors are that part.
+SIGMA_SCALE = {"fx": 1.01, "u0": 1.18, "v0": 0.91}
+SIGMA_FLOOR_PX = {"fx": 0.41, "u0": 0.37, "v0": 1.01}
 #: Huber threshold of the adjustment, in noise sigmas.
 HUBER = 2.0
 #: Cauchy scale of the first solves [px of a point's RMS residual]: points far beyond it barely count.
@@ -489,25 +495,31 @@ def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int =
     return x, cost, _normal_equations(problem, x, r, noise_px, loss)
 
 
-def _jackknife_variance(problem: _Problem, x: np.ndarray, noise_px: float) -> np.ndarray:
-    """Delete-a-group jackknife variance of the free intrinsics: the pairs are dealt into JACKKNIFE_GROUPS groups
-    (pair k into group k mod G), each left out in turn and the adjustment rerun from ``x``. Zeros if fewer pairs."""
-    used = np.unique(problem.pair_index)
-    groups = min(JACKKNIFE_GROUPS, len(used))
-    if groups < 3 or problem.k == 0:
-        return np.zeros(problem.k)
-    estimates = []
-    for g in range(groups):
-        keep = np.isin(problem.pair_index, used[g::groups], invert=True)
-        sub, x0 = _subset(problem, x, keep)
-        estimates.append(_adjust(sub, x0, noise_px, iterations=20)[0][: problem.k])
-    estimates = np.array(estimates)
-    return (groups - 1) / groups * np.sum((estimates - estimates.mean(axis=0)) ** 2, axis=0)
-
-
 def _intrinsic_information(problem: _Problem, normal: _Normal) -> np.ndarray:
     """Information (inverse covariance) of the free intrinsics, points and motions eliminated, prior included."""
     return _reduced(problem, normal, 0.0)[0]
+
+
+def _pair_scores(problem: _Problem, normal: _Normal) -> np.ndarray:
+    """(P, k) each pair's efficient score for the free intrinsics: its gradient with its own points and motion
+    eliminated (what the pair pulls on the intrinsics with; over all pairs they sum to minus the prior's pull at
+    the optimum)."""
+    _, _, (_, B, C_inv, gc) = _reduced(problem, normal, 0.0)
+    k = problem.k
+    return gc[:, :k] - (B @ C_inv @ gc[:, k:, None])[..., 0]
+
+
+def _sandwich_covariance(problem: _Problem, normal: _Normal) -> np.ndarray:
+    """Robust (sandwich) covariance of the free intrinsics: S^-1 (M + prior) S^-1, with S the reduced information,
+    M the scatter of the pairs' efficient scores (times P / (P - 1) for P pairs) and the prior's own information:
+    what the pairs' disagreement says, whatever the noise model. Infinite with fewer than 3 pairs."""
+    scores = _pair_scores(problem, normal)[np.unique(problem.pair_index)]
+    scores = scores - scores.mean(axis=0)
+    P = len(scores)
+    if P < 3:
+        return np.full((problem.k, problem.k), np.inf)
+    S_inv = _inverse(_intrinsic_information(problem, normal))
+    return S_inv @ (scores.T @ scores * P / (P - 1) + normal.prior_hessian) @ S_inv
 
 
 def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
@@ -685,7 +697,7 @@ def self_calibrate(
     """Intrinsics (fx, fy, u0, v0 at the images' resolution) from the stereo features of a drive's frames, in
     order. prior / prior_sigma: the network's values and 1-sigmas (section-1 units); width: the images' [px];
     known: values held fixed; square_pixels: fy = fx exactly; stage: called with the name of each step as it
-    starts (for progress display: matching, profile, adjustment, jackknife). Unconstrained parameters come back at
+    starts (for progress display: matching, profile, adjustment). Unconstrained parameters come back at
     the prior with the prior's sigma."""
     t0 = time.perf_counter()
     stage = stage or (lambda name: None)
@@ -813,13 +825,16 @@ def self_calibrate(
     # What the motion alone says of each intrinsic: its marginal with its own prior taken out (the others' kept).
     data = np.diag([_inverse(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)])
     # The formal covariance knows only the noise; wrong matches that survive, moving objects and a pair's own
-    # quirks make the estimate scatter more. A delete-a-group jackknife over the pairs measures that scatter; the
-    # larger of the two is reported.
-    stage("jackknife")
-    spread = _jackknife_variance(problem, x, noise)
-    for c in range(k):
-        posterior[c, c] = max(posterior[c, c], spread[c])
-        data[c, c] = max(data[c, c], spread[c])
+    # quirks make the estimate scatter more. The sandwich measures that scatter from the pairs' disagreement; the
+    # larger of the two, calibrated on rendered drives (SIGMA_SCALE, SIGMA_FLOOR_PX), is the statistical sigma.
+    spread = np.diag(_sandwich_covariance(problem, normal)).copy()
+    base = {}
+    for c, name in enumerate(free):
+        spread[c] = max(posterior[c, c], spread[c])
+        base[name] = math.sqrt(spread[c]) if math.isfinite(spread[c]) else math.inf
+        scale, floor = SIGMA_SCALE.get(name, 1.0), SIGMA_FLOOR_PX.get(name, 0.0)
+        for cov in (posterior, data):
+            cov[c, c] = (scale**2) * max(cov[c, c], spread[c]) + floor**2
     _, motions, _ = problem.split(x)
     rotations = rotation_angles_deg(motions[np.unique(problem.pair_index), :3])  # the pairs still used
     diagnostics["rotation_deg"] = {"max": float(rotations.max()), "total": float(rotations.sum())}
@@ -882,6 +897,7 @@ def self_calibrate(
         )
     diagnostics.update(
         statistical_sigma=statistical,
+        uncalibrated_sigma={n: base[n] for n in ("fx", "u0", "v0") if n in base},
         disparity_offset_px=offset,
         points=int(len(problem.first)),
         outliers=int((~inlier).sum()),
