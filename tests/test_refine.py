@@ -185,6 +185,54 @@ def test_upright_prior_rejects_facade():
     assert abs(unconstrained.pitch - RIG.pitch) > 10 * DEG or not unconstrained.reliable
 
 
+def street_disparity(rig: StereoRig, lane: float = 2.8, kerb: float = 0.15, facade: float = 8.0) -> np.ndarray:
+    """Exact left disparity (px, NaN for sky) of a street: the road Z = 0 for |Y| <= ``lane``, raised pavements
+    Z = ``kerb`` from the kerbs to the facades |Y| = ``facade`` (12 m high), and four cars (1.8 x 1.5 m boxes) parked
+    at the kerbs on both sides."""
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    dirs = np.stack([np.ones_like(u), -(u - rig.u0) / rig.fx, -(v - rig.v0) / rig.fy], axis=-1) @ rig.rotation().T
+    c = rig.translation()
+    depth = np.full(u.shape, np.inf)  # x_cam of the nearest surface along each ray (x_cam = 1 along dirs)
+
+    def take(t: np.ndarray, hit: np.ndarray) -> None:
+        np.copyto(depth, t, where=hit & (t > 0) & (t < depth))
+
+    def at(t: np.ndarray) -> np.ndarray:
+        return c + t[..., None] * dirs
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -c[2] / dirs[..., 2]
+        take(t, np.abs(at(t)[..., 1]) <= lane)
+        t = (kerb - c[2]) / dirs[..., 2]
+        take(t, (np.abs(at(t)[..., 1]) > lane) & (np.abs(at(t)[..., 1]) <= facade))
+        for side in (-1.0, 1.0):
+            for y, z_from, z_to in ((lane, 0.0, kerb), (facade, kerb, 12.0)):  # kerb faces, facades
+                t = (side * y - c[1]) / dirs[..., 1]
+                take(t, (at(t)[..., 2] >= z_from) & (at(t)[..., 2] <= z_to))
+        for x_from, x_to, side in ((6.0, 11.0, 1.0), (13.0, 18.0, -1.0), (20.0, 25.0, 1.0), (9.0, 14.0, -1.0)):
+            y_near, y_far = sorted((side * (lane - 1.8), side * lane))
+            t0 = (np.array([x_from, y_near, 0.0]) - c) / dirs  # slab method: a box between two corners
+            t1 = (np.array([x_to, y_far, 1.5]) - c) / dirs
+            t_in, t_out = np.minimum(t0, t1).max(axis=-1), np.maximum(t0, t1).min(axis=-1)
+            take(t_in, t_in <= t_out)
+    return rig.fx * rig.baseline / np.where(np.isfinite(depth), depth, np.nan)
+
+
+def test_parked_cars_and_pavements_do_not_capture_the_ground():
+    # A narrow street: the pavements (15 cm up) and the parked cars' sides hold as many points below the horizon as
+    # the road. A plane through road and pavements scores best over all of them (before issue 30 the fit came out
+    # 1.2 deg and 7 cm off here); the lane ahead holds only road.
+    rig = RIG.replace(fx=120.0, fy=120.0, pitch=2.0 * DEG, roll=1.0 * DEG, yaw=0.0, ty=0.0, tz=1.65)
+    rng = np.random.default_rng(0)
+    d = street_disparity(rig)
+    d = np.round((d + rng.normal(0, 0.15, d.shape)) * 16) / 16
+    est = fit_ground(d, rig.replace(pitch=0.0, roll=0.0))
+    assert est.reliable, est.reason
+    dp, dr, dh = _pose_error(est, rig)
+    assert dp < 0.1 and dr < 0.1 and dh < 0.01
+    assert est.road_support > est.inlier_ratio + 0.2  # the lane ahead is mostly road, the rest of the view is not
+
+
 # --- SGBM on a rendered pair ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def textured_pair():

@@ -17,6 +17,12 @@ residual there is the right one to threshold (a metric one over-weights far poin
 whose normal lies more than ``max_tilt`` from the prior's up direction is rejected ("upright camera" prior),
 so a facade cannot win. The metric residual (m) of the inlier points is reported beside the pixel one.
 
+On a street the road is often the smaller part of the view below the horizon: raised pavements, grass verges and
+the sides of parked cars beside it hold as many points, and a plane through road and pavement (one kerb height
+apart, nearly one plane far away) outscores the road alone, tilted. So the plane is fitted to the lane ahead: the
+points within :data:`CORRIDOR_HALF_WIDTH` of the camera sideways, Y = b (u - u0) / d at the prior's baseline,
+where the car is about to drive (docs/design.md section 6, "Ground plane"). It is judged by its support there.
+
 Not every scene is a forward road view. :func:`classify_scene` fits both the upright ground and the dominant plane
 at any orientation (``fit_ground(..., upright=False)``) and says which kind of view the disparity map shows: a road
 (an upright ground below the horizon, and no other plane filling the view), a camera looking down at a plane that
@@ -67,6 +73,13 @@ ROAD_TILT_DEG = 15.0
 #: seen from above hold 1.0 of them (real ones carry objects, hence well below); the tilted dominant planes of the
 #: indoor Middlebury pairs (walls, a motorcycle's side) 0.42-0.45. (A road may hold up to 0.87, but it is not tilted.)
 PLANE_FILLS_VIEW = 0.6
+#: Half-width (m) of the lane ahead the upright fit uses (a car is 1.8 m wide, a lane about 3.5 m; parked cars and
+#: kerbs start about 3 m to the side). On KITTI 00 and 06 a 1.5, 2 and 3 m half-width gave median heights within 2 cm of
+#: each other; at 3 m KITTI 00's pavement tilted the roll by 0.5 deg.
+CORRIDOR_HALF_WIDTH = 2.0
+#: Least share of the lane's points on the fitted plane for it to count as the road (the old whole-region inlier
+#: ratio threshold, now where the road is: 0.53-1.0 of the lane on 126 real pairs, KITTI 00, 06 and Karlsruhe 0023).
+MIN_ROAD_SUPPORT = 0.3
 
 
 def up_normal(pitch: float, roll: float) -> np.ndarray:
@@ -99,7 +112,8 @@ def _pose_of(k: np.ndarray, fx: float, baseline: float) -> np.ndarray:
 class GroundEstimate:
     """Result of :func:`fit_ground`. Angles in rad, tz and residual in m; the prior's values if not reliable.
 
-    inlier_ratio: inliers / valid points in the ground region; residual: RMS point-to-plane distance of the
+    inlier_ratio: the plane's points / valid points in the ground region (diagnostic); road_support: the plane's
+    points / valid points in the lane ahead (the criterion); residual: RMS point-to-plane distance of the
     inliers (m); residual_px: RMS disparity residual (px); n_points: valid points in the region; sigma:
     1-sigma of pitch, roll, tz (from the fit's covariance plus :data:`MODEL_SIGMA`; NaN if not reliable);
     reason: why the fit is not reliable ("" if it is); inliers: HxW mask of the ground inliers (None if not
@@ -112,6 +126,7 @@ class GroundEstimate:
     reliable: bool
     reason: str
     inlier_ratio: float = float("nan")
+    road_support: float = float("nan")
     residual: float = float("nan")
     residual_px: float = float("nan")
     n_points: int = 0
@@ -137,6 +152,51 @@ def _inlier_mask(k: np.ndarray, A: np.ndarray, d: np.ndarray, tol_px: float, tol
     return np.abs(d - model) <= tol_px + tol_rel * np.abs(model)
 
 
+def _ransac_plane(
+    A: np.ndarray,
+    dv: np.ndarray,
+    fx: float,
+    baseline: float,
+    up0: np.ndarray | None,
+    cos_tilt: float,
+    max_height: float,
+    tol_px: float,
+    tol_rel: float,
+    min_tol_px: float,
+    iterations: int,
+    sample_size: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float] | None:
+    """RANSAC plane of points (design rows A = (1, a, c), disparities dv), then least-squares refits on its inliers
+    with the tolerance tightened towards 3 robust sigmas -> (coefficients k, the tolerances' final scale); None if
+    no hypothesis lies within ``max_height`` m below the camera and, with an ``up0``, within acos(``cos_tilt``) of it.
+    """
+    n = len(dv)
+    sub = rng.choice(n, size=min(sample_size, n), replace=False)
+    triples = rng.integers(0, len(sub), size=(iterations, 3))
+    As, ds = A[sub][triples], dv[sub][triples]
+    good = np.abs(np.linalg.det(As)) > 1e-9
+    k = np.linalg.solve(As[good], ds[good][..., None])[..., 0]
+    normals, heights = plane_from_coefficients(k, fx, baseline)
+    accepted = (heights > 0) & (heights <= max_height)
+    if up0 is not None:
+        accepted &= normals @ up0 >= cos_tilt
+    if not accepted.any():
+        return None
+    k = k[accepted]
+    best = k[int(np.argmax(_inlier_mask(k, A[sub], dv[sub], tol_px, tol_rel).sum(axis=1)))]
+    scale = 1.0
+    inl = _inlier_mask(best[None], A, dv, tol_px, tol_rel)[0]
+    for _ in range(5):  # least-squares refit on the inliers; tighten the tolerance to the measured noise
+        if inl.sum() < 3:
+            break
+        best = np.linalg.lstsq(A[inl], dv[inl], rcond=None)[0]
+        robust_sigma = 1.4826 * float(np.median(np.abs(dv[inl] - A[inl] @ best)))
+        scale = min(1.0, max(3.0 * robust_sigma / tol_px, min_tol_px / tol_px))
+        inl = _inlier_mask(best[None], A, dv, scale * tol_px, scale * tol_rel)[0]
+    return best, scale
+
+
 def fit_ground(
     disparity: np.ndarray,
     rig: StereoRig,
@@ -150,7 +210,8 @@ def fit_ground(
     sample_size: int = 4000,
     min_points: int = 300,
     min_inliers: int = 200,
-    min_inlier_ratio: float = 0.3,
+    corridor_half_width: float = CORRIDOR_HALF_WIDTH,
+    min_road_support: float = MIN_ROAD_SUPPORT,
     max_height: float = 10.0,
     max_sigma_pitch_deg: float = 2.0,
     max_residual: float = 0.75,
@@ -162,18 +223,22 @@ def fit_ground(
 
     ``rig``'s pitch and roll (0 where NaN) are the upright prior and place the ground region: the rows more
     than ``horizon_margin`` * H below its horizon. Hypotheses tilted more than ``max_tilt_deg`` from the
-    prior's up direction, or more than ``max_height`` m below the camera, are rejected. Inliers are within
+    prior's up direction, or more than ``max_height`` m below the camera, are rejected. The plane is fitted to the
+    points of the ego corridor, those within ``corridor_half_width`` m (at the rig's baseline) of the camera
+    sideways, |b (u - u0) / d|: the lane the car drives on, which parked cars, walls, kerbs and pavements beside
+    it do not reach (all points when the corridor holds fewer than ``min_points``). Inliers are within
     ``tol_px`` + ``tol_rel`` * d of the plane, a tolerance the least-squares refits shrink towards 3 robust
     sigmas of their residual (not below ``min_tol_px``), so points where another surface meets the ground
     do not tilt the fit. The covariance of the least-squares refit is inflated by
     ``correlated_pixels`` (matching windows make neighbouring disparities dependent). Weak evidence (few
-    points or inliers, low inlier ratio, no upright plane, sigma(pitch) over ``max_sigma_pitch_deg``, an RMS
-    residual over ``max_residual`` m) returns
+    points or inliers, fewer than ``min_road_support`` of the corridor's points on the plane, no upright plane,
+    sigma(pitch) over ``max_sigma_pitch_deg``, an RMS residual over ``max_residual`` m) returns
     the prior's pitch, roll and tz with ``reliable`` False and the reason.
 
     ``upright`` False fits the dominant plane at any orientation instead: every valid pixel of the image takes part,
-    no tilt is rejected, and the pose is that of a camera whose ground that plane is (a table seen from above: pitch
-    near 90 deg); ``inlier_ratio`` is then its share of all valid pixels (see :func:`classify_scene`).
+    no tilt is rejected, no corridor is used, and the pose is that of a camera whose ground that plane is (a table
+    seen from above: pitch near 90 deg); ``inlier_ratio`` is then its share of all valid pixels (see
+    :func:`classify_scene`).
     """
     disparity = np.asarray(disparity, dtype=np.float64)
     H, W = disparity.shape
@@ -199,57 +264,51 @@ def fit_ground(
     c = (vv[valid] - v0) / fy
     dv = d[valid]
     A = np.stack([np.ones_like(a), a, c], axis=-1)
+    lateral = np.abs(b * (uu[valid] - u0) / dv)  # m sideways of the camera (small-angle: yaw and roll ignored)
+    corridor = lateral <= corridor_half_width if upright else np.ones(n_points, dtype=bool)
+    if corridor.sum() < min_points:
+        corridor = np.ones(n_points, dtype=bool)
+    n_corridor = int(corridor.sum())
 
     rng = np.random.default_rng(seed)
-    sub = rng.choice(n_points, size=min(sample_size, n_points), replace=False)
-    triples = rng.integers(0, len(sub), size=(iterations, 3))
-    As, ds = A[sub][triples], dv[sub][triples]
-    det = np.linalg.det(As)
-    good = np.abs(det) > 1e-9
-    k = np.linalg.solve(As[good], ds[good][..., None])[..., 0]
-    normals, heights = plane_from_coefficients(k, fx, b)
-    accepted = (heights > 0) & (heights <= max_height) & ((normals @ up0 >= cos_tilt) if upright else True)
-    if not accepted.any():
+    tolerances = (tol_px, tol_rel, min_tol_px)
+    found = _ransac_plane(A[corridor], dv[corridor], fx, b, up0 if upright else None, cos_tilt, max_height,
+                          *tolerances, iterations, sample_size, rng)  # fmt: skip
+    if found is None:
         what = f"within {max_tilt_deg:g} deg of the upright prior" if upright else f"within {max_height:g} m"
         return _fallback(rig, f"no plane {what}: no ground visible", n_points=n_points)
-    k = k[accepted]
-    scores = _inlier_mask(k, A[sub], dv[sub], tol_px, tol_rel).sum(axis=1)
-    best = k[int(np.argmax(scores))]
-
-    inl = _inlier_mask(best[None], A, dv, tol_px, tol_rel)[0]
-    for _ in range(5):  # least-squares refit on the inliers; tighten the tolerance to the measured noise
-        if inl.sum() < 3:
-            break
-        best = np.linalg.lstsq(A[inl], dv[inl], rcond=None)[0]
-        robust_sigma = 1.4826 * float(np.median(np.abs(dv[inl] - A[inl] @ best)))
-        scale = min(1.0, max(3.0 * robust_sigma / tol_px, min_tol_px / tol_px))
-        inl = _inlier_mask(best[None], A, dv, scale * tol_px, scale * tol_rel)[0]
-    n_inliers = int(inl.sum())
-    ratio = n_inliers / n_points
-    if n_inliers < max(min_inliers, 4) or np.linalg.matrix_rank(A[inl]) < 3:
+    best, scale = found
+    inl = _inlier_mask(best[None], A, dv, scale * tol_px, scale * tol_rel)[0]  # the plane's points in the region
+    fit_set = inl & corridor  # those it was fitted to
+    n_inliers = int(fit_set.sum())
+    ratio = int(inl.sum()) / n_points
+    support = n_inliers / n_corridor
+    if n_inliers < max(min_inliers, 4) or np.linalg.matrix_rank(A[fit_set]) < 3:
         return _fallback(
             rig,
             f"too few ground inliers ({n_inliers}, need {min_inliers} not on one line)",
             n_points=n_points,
             n_inliers=n_inliers,
             inlier_ratio=ratio,
+            road_support=support,
         )
 
     normal, height = plane_from_coefficients(best, fx, b)
     pitch, roll = pose_from_normal(normal)
-    res_px = dv[inl] - A[inl] @ best
-    pts = (fx * b / dv[inl])[:, None] * np.stack([np.ones(n_inliers), -a[inl], -c[inl]], axis=-1)
+    res_px = dv[fit_set] - A[fit_set] @ best
+    pts = (fx * b / dv[fit_set])[:, None] * np.stack([np.ones(n_inliers), -a[fit_set], -c[fit_set]], axis=-1)
     stats = {
         "n_points": n_points,
         "n_inliers": n_inliers,
         "inlier_ratio": ratio,
+        "road_support": support,
         "residual_px": float(np.sqrt(np.mean(res_px**2))),
         "residual": float(np.sqrt(np.mean((pts @ normal + height) ** 2))),
     }
 
     # Covariance of the coefficients, propagated to (pitch, roll, tz) by central differences.
     var = float(res_px @ res_px) / max(n_inliers - 3, 1) * correlated_pixels
-    cov_k = var * np.linalg.inv(A[inl].T @ A[inl])
+    cov_k = var * np.linalg.inv(A[fit_set].T @ A[fit_set])
     steps = 1e-6 * (np.abs(best) + 1.0)
     J = np.stack(
         [(_pose_of(best + s * e, fx, b) - _pose_of(best - s * e, fx, b)) / (2 * s) for s, e in zip(steps, np.eye(3))],
@@ -262,8 +321,9 @@ def fit_ground(
         return _fallback(
             rig, f"refitted plane leaves the upright prior or lies {height:.1f} m below the camera", **stats
         )
-    if ratio < min_inlier_ratio:
-        return _fallback(rig, f"low ground inlier ratio ({ratio:.2f} < {min_inlier_ratio:g})", **stats)
+    if support < min_road_support:
+        where = "of the lane ahead" if n_corridor < n_points else region
+        return _fallback(rig, f"little road support ({support:.2f} < {min_road_support:g} {where})", **stats)
     if sigma["pitch"] > math.radians(max_sigma_pitch_deg):
         return _fallback(
             rig,
@@ -278,8 +338,7 @@ def fit_ground(
             **stats,
         )
     mask = np.zeros((H, W), dtype=bool)
-    rows, cols = vv[valid][inl], uu[valid][inl]
-    mask[rows, cols] = True
+    mask[vv[valid][inl], uu[valid][inl]] = True
     return GroundEstimate(pitch, roll, float(height), reliable=True, reason="", sigma=sigma, inliers=mask, **stats)
 
 

@@ -137,6 +137,7 @@ def _ground_report(ground, model: str) -> dict[str, Any]:
         "roll": ground.roll,
         "tz": ground.tz,
         "inlier_ratio": ground.inlier_ratio,
+        "road_support": ground.road_support,
         "residual_m": ground.residual,
         "residual_px": ground.residual_px,
         "n_points": ground.n_points,
