@@ -21,11 +21,13 @@ REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 KITTI_HEIGHT = 1.65
 
 
-def _fits(drive: str, frames: tuple[int, ...]):
+def _fits(drive: str, frames: tuple[int, ...], prior_pitch_deg: float = 0.0):
     folder = REAL / drive
     if not folder.is_dir():
         pytest.skip(f"{folder} absent")
-    rig = kitti.read(folder / "calib.txt", cameras=(0, 1)).replace(pitch=0.0, roll=0.0, tz=KITTI_HEIGHT)
+    rig = kitti.read(folder / "calib.txt", cameras=(0, 1)).replace(
+        pitch=math.radians(prior_pitch_deg), roll=0.0, tz=1.9
+    )
     fits = []
     for frame in frames:
         left, right = (
@@ -35,6 +37,7 @@ def _fits(drive: str, frames: tuple[int, ...]):
     return fits
 
 
+@pytest.mark.parametrize("prior_pitch_deg", [0.0, 7.7])
 @pytest.mark.parametrize(
     "drive, frames, consistent_pitch",
     [
@@ -47,8 +50,11 @@ def _fits(drive: str, frames: tuple[int, ...]):
         ("kitti_odometry_06", (0, 3, 6), True),
     ],
 )
-def test_kitti_street_height_and_consistent_pitch(drive, frames, consistent_pitch):
-    fits = _fits(drive, frames)
+def test_kitti_street_height_and_consistent_pitch(drive, frames, consistent_pitch, prior_pitch_deg):
+    # A prior pitched 7.7 deg down (the shipped network's on KITTI 06 frame 0, intrinsics and baseline known) puts the
+    # region's top row 60 px above the true horizon, into trees and facades: before issue 30 the fit of frames 0, 3
+    # and 6 was then rejected ("low ground inlier ratio 0.25-0.27 < 0.3") and the network's 1.9-2.1 m height kept.
+    fits = _fits(drive, frames, prior_pitch_deg)
     assert all(f.reliable for f in fits), [f.reason for f in fits]
     assert max(abs(f.tz - KITTI_HEIGHT) for f in fits) < 0.03
     pitch = [math.degrees(f.pitch) for f in fits]
