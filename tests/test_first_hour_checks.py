@@ -192,8 +192,9 @@ def test_a_ground_plane_sigma_holds_what_real_roads_add_and_a_drive_keeps_the_sh
 
     fit = {"pitch": math.radians(0.05), "roll": math.radians(0.05), "tz": 0.005, "baseline": 0.01}
     one = road_sigma(fit)
-    assert math.degrees(one["roll"]) > 0.7 and one["baseline"] == fit["baseline"]
-    for offset in (0.80, 0.92):  # the two offsets are within 2 sigma of a single pair's roll
+    assert one["baseline"] == fit["baseline"]
+    # The two offsets (measured with the whole-region fit) are within 2 sigma of a single pair's roll.
+    for offset in (0.80, 0.92):
         assert offset < 2 * math.degrees(one["roll"])
     many = road_sigma(fit, frames=10_000)
     for name in ("pitch", "roll", "tz"):

@@ -45,9 +45,10 @@ MODEL_SIGMA: dict[str, float] = {"pitch": math.radians(0.2), "roll": math.radian
 #: What real roads add to a fit's reported sigma as an estimate of the mount pose, in two parts (:func:`road_sigma`).
 #: Per frame: the road is uneven and the body pitches and rolls on its springs. Measured as the frame-to-frame
 #: spread of the fits with the published intrinsics and baseline beyond MODEL_SIGMA (pooled std over KITTI 06, 17
-#: frames, and Karlsruhe 0023, 22 frames: pitch 0.36, roll 0.57 deg, tz 2.5 cm; `bench/ground_scatter.py`); it
-#: averages over the frames of a sequence.
-ROAD_SIGMA: dict[str, float] = {"pitch": math.radians(0.29), "roll": math.radians(0.54), "tz": 0.015}
+#: frames, and Karlsruhe 0023, 22 frames: pitch 0.42, roll 0.40 deg, tz 2.6 cm with the lane-ahead fit; the
+#: whole-region fit before issue 30 gave 0.36, 0.57 deg, 2.5 cm; `bench/ground_scatter.py`); it averages over the
+#: frames of a sequence.
+ROAD_SIGMA: dict[str, float] = {"pitch": math.radians(0.37), "roll": math.radians(0.35), "tz": 0.017}
 #: Shared by every frame of a drive, so it does not average: the road's cross slope (camber) and grade under the
 #: car differ from the plane the fit sees ahead. Two KITTI road pairs put the fit's roll +0.80 and +0.92 deg off
 #: their annotated road planes (issue 29); 0.5 deg holds both within 2 sigma. Pitch 0.2 deg and tz 1 cm: a grade
@@ -80,6 +81,13 @@ CORRIDOR_HALF_WIDTH = 2.0
 #: Least share of the lane's points on the fitted plane for it to count as the road (the old whole-region inlier
 #: ratio threshold, now where the road is: 0.53-1.0 of the lane on 126 real pairs, KITTI 00, 06 and Karlsruhe 0023).
 MIN_ROAD_SUPPORT = 0.3
+#: Largest height (m) above or below the lane's plane at which a point beside the lane joins the fit: half a kerb.
+GROWTH_HEIGHT = 0.05
+#: Largest roll (deg) of a ground plane from the prior's: a camera on a car is mounted within a few degrees of level
+#: and the body rolls 1-2 deg in a turn. The lane alone pins the roll loosely where disparities are a few px: without
+#: this bound (and the growth), 18 of 186 fits of rendered `driving-episodes` test pairs (224x112, fx about 110 px,
+#: baselines 0.10-0.52 m) came out 5-12 deg off in roll; such a fit falls back.
+MAX_ROLL_DEG = 5.0
 
 
 def up_normal(pitch: float, roll: float) -> np.ndarray:
@@ -114,7 +122,7 @@ class GroundEstimate:
 
     inlier_ratio: the plane's points / valid points in the ground region (diagnostic); road_support: the plane's
     points / valid points in the lane ahead (the criterion); residual: RMS point-to-plane distance of the
-    inliers (m); residual_px: RMS disparity residual (px); n_points: valid points in the region; sigma:
+    inliers in the lane (m); residual_px: RMS disparity residual (px); n_points: valid points in the region; sigma:
     1-sigma of pitch, roll, tz (from the fit's covariance plus :data:`MODEL_SIGMA`; NaN if not reliable);
     reason: why the fit is not reliable ("" if it is); inliers: HxW mask of the ground inliers (None if not
     reliable).
@@ -201,6 +209,45 @@ def fit_ground(
     disparity: np.ndarray,
     rig: StereoRig,
     *,
+    corridor_half_width: float = CORRIDOR_HALF_WIDTH,
+    upright: bool = True,
+    **options,
+) -> GroundEstimate:
+    """RANSAC ground plane of a disparity map (px, HxW, NaN invalid) with ``rig``'s fx, fy, u0, v0, baseline.
+
+    ``rig``'s pitch and roll (0 where NaN) are the upright prior and place the ground region: the rows more
+    than ``horizon_margin`` * H below its horizon. Hypotheses tilted more than ``max_tilt_deg`` from the
+    prior's up direction, or more than ``max_height`` m below the camera, are rejected, and so is a fitted plane
+    rolled more than ``max_roll_deg`` from the prior. The plane is fitted to the
+    points of the ego corridor, those within ``corridor_half_width`` m (at the rig's baseline) of the camera
+    sideways, |b (u - u0) / d|: the lane the car drives on, which parked cars, walls, kerbs and pavements beside
+    it do not reach (all points when the corridor holds fewer than ``min_points``). Inliers are within
+    ``tol_px`` + ``tol_rel`` * d of the plane, a tolerance the least-squares refits shrink towards 3 robust
+    sigmas of their residual (not below ``min_tol_px``), so points where another surface meets the ground
+    do not tilt the fit. The covariance of the least-squares refit is inflated by
+    ``correlated_pixels`` (matching windows make neighbouring disparities dependent). Weak evidence (few
+    points or inliers, fewer than ``min_road_support`` of the corridor's points on the plane, no upright plane,
+    sigma(pitch) over ``max_sigma_pitch_deg``, an RMS residual over ``max_residual`` m) returns
+    the prior's pitch, roll and tz with ``reliable`` False and the reason. When the lane ahead gives no reliable
+    plane (a car or a wall right ahead), the whole region is fitted instead and judged the same way; the lane's
+    reason is kept if that fails too. ``options``: the keywords above (tolerances, limits, ``seed``).
+
+    ``upright`` False fits the dominant plane at any orientation instead: every valid pixel of the image takes part,
+    no tilt is rejected, no corridor is used, and the pose is that of a camera whose ground that plane is (a table
+    seen from above: pitch near 90 deg); ``inlier_ratio`` is then its share of all valid pixels (see
+    :func:`classify_scene`).
+    """
+    lane = _fit_plane(disparity, rig, corridor_half_width=corridor_half_width, upright=upright, **options)
+    if lane.reliable or not upright or not math.isfinite(corridor_half_width):
+        return lane
+    wide = _fit_plane(disparity, rig, corridor_half_width=math.inf, upright=True, **options)
+    return wide if wide.reliable else lane
+
+
+def _fit_plane(
+    disparity: np.ndarray,
+    rig: StereoRig,
+    *,
     max_tilt_deg: float = 15.0,
     horizon_margin: float = 0.05,
     tol_px: float = 0.5,
@@ -212,6 +259,8 @@ def fit_ground(
     min_inliers: int = 200,
     corridor_half_width: float = CORRIDOR_HALF_WIDTH,
     min_road_support: float = MIN_ROAD_SUPPORT,
+    growth_height: float = GROWTH_HEIGHT,
+    max_roll_deg: float = MAX_ROLL_DEG,
     max_height: float = 10.0,
     max_sigma_pitch_deg: float = 2.0,
     max_residual: float = 0.75,
@@ -219,27 +268,8 @@ def fit_ground(
     seed: int = 0,
     upright: bool = True,
 ) -> GroundEstimate:
-    """RANSAC ground plane of a disparity map (px, HxW, NaN invalid) with ``rig``'s fx, fy, u0, v0, baseline.
-
-    ``rig``'s pitch and roll (0 where NaN) are the upright prior and place the ground region: the rows more
-    than ``horizon_margin`` * H below its horizon. Hypotheses tilted more than ``max_tilt_deg`` from the
-    prior's up direction, or more than ``max_height`` m below the camera, are rejected. The plane is fitted to the
-    points of the ego corridor, those within ``corridor_half_width`` m (at the rig's baseline) of the camera
-    sideways, |b (u - u0) / d|: the lane the car drives on, which parked cars, walls, kerbs and pavements beside
-    it do not reach (all points when the corridor holds fewer than ``min_points``). Inliers are within
-    ``tol_px`` + ``tol_rel`` * d of the plane, a tolerance the least-squares refits shrink towards 3 robust
-    sigmas of their residual (not below ``min_tol_px``), so points where another surface meets the ground
-    do not tilt the fit. The covariance of the least-squares refit is inflated by
-    ``correlated_pixels`` (matching windows make neighbouring disparities dependent). Weak evidence (few
-    points or inliers, fewer than ``min_road_support`` of the corridor's points on the plane, no upright plane,
-    sigma(pitch) over ``max_sigma_pitch_deg``, an RMS residual over ``max_residual`` m) returns
-    the prior's pitch, roll and tz with ``reliable`` False and the reason.
-
-    ``upright`` False fits the dominant plane at any orientation instead: every valid pixel of the image takes part,
-    no tilt is rejected, no corridor is used, and the pose is that of a camera whose ground that plane is (a table
-    seen from above: pitch near 90 deg); ``inlier_ratio`` is then its share of all valid pixels (see
-    :func:`classify_scene`).
-    """
+    """One fit of :func:`fit_ground` (its arguments), to the lane ahead or, with an infinite
+    ``corridor_half_width``, to the whole region."""
     disparity = np.asarray(disparity, dtype=np.float64)
     H, W = disparity.shape
     fx, fy, u0, v0, b = rig.fx, rig.fy, rig.u0, rig.v0, rig.baseline
@@ -278,12 +308,25 @@ def fit_ground(
         what = f"within {max_tilt_deg:g} deg of the upright prior" if upright else f"within {max_height:g} m"
         return _fallback(rig, f"no plane {what}: no ground visible", n_points=n_points)
     best, scale = found
-    inl = _inlier_mask(best[None], A, dv, scale * tol_px, scale * tol_rel)[0]  # the plane's points in the region
-    fit_set = inl & corridor  # those it was fitted to
-    n_inliers = int(fit_set.sum())
-    ratio = int(inl.sum()) / n_points
-    support = n_inliers / n_corridor
-    if n_inliers < max(min_inliers, 4) or np.linalg.matrix_rank(A[fit_set]) < 3:
+    tolerance = (scale * tol_px, scale * tol_rel)
+    # Grown from the lane to the points of the region on its plane within GROWTH_HEIGHT of it, refitted once: the
+    # road's full width pins the roll, which the lane alone leaves loose at low resolution; far away, where a
+    # pavement is within the disparity tolerance of the road, the heights are too uncertain to join.
+    rays = np.stack([np.ones(n_points), -a, -c], axis=-1) * (fx * b / dv)[:, None]  # camera points (m)
+
+    def on_plane(k: np.ndarray) -> np.ndarray:
+        normal, height = plane_from_coefficients(k, fx, b)
+        return _inlier_mask(k[None], A, dv, *tolerance)[0] & (np.abs(rays @ normal + height) <= growth_height)
+
+    inl = on_plane(best) | (_inlier_mask(best[None], A, dv, *tolerance)[0] & corridor)
+    if inl.sum() >= 3:
+        best = np.linalg.lstsq(A[inl], dv[inl], rcond=None)[0]
+        inl = on_plane(best) | (_inlier_mask(best[None], A, dv, *tolerance)[0] & corridor)
+    on_lane = inl & corridor
+    n_inliers = int(inl.sum())
+    ratio = n_inliers / n_points
+    support = int(on_lane.sum()) / n_corridor
+    if n_inliers < max(min_inliers, 4) or not on_lane.any() or np.linalg.matrix_rank(A[inl]) < 3:
         return _fallback(
             rig,
             f"too few ground inliers ({n_inliers}, need {min_inliers} not on one line)",
@@ -295,8 +338,8 @@ def fit_ground(
 
     normal, height = plane_from_coefficients(best, fx, b)
     pitch, roll = pose_from_normal(normal)
-    res_px = dv[fit_set] - A[fit_set] @ best
-    pts = (fx * b / dv[fit_set])[:, None] * np.stack([np.ones(n_inliers), -a[fit_set], -c[fit_set]], axis=-1)
+    res_px = dv[inl] - A[inl] @ best
+    pts = rays[on_lane]
     stats = {
         "n_points": n_points,
         "n_inliers": n_inliers,
@@ -308,7 +351,7 @@ def fit_ground(
 
     # Covariance of the coefficients, propagated to (pitch, roll, tz) by central differences.
     var = float(res_px @ res_px) / max(n_inliers - 3, 1) * correlated_pixels
-    cov_k = var * np.linalg.inv(A[fit_set].T @ A[fit_set])
+    cov_k = var * np.linalg.inv(A[inl].T @ A[inl])
     steps = 1e-6 * (np.abs(best) + 1.0)
     J = np.stack(
         [(_pose_of(best + s * e, fx, b) - _pose_of(best - s * e, fx, b)) / (2 * s) for s, e in zip(steps, np.eye(3))],
@@ -320,6 +363,12 @@ def fit_ground(
     if (upright and normal @ up0 < cos_tilt) or not 0 < height <= max_height:
         return _fallback(
             rig, f"refitted plane leaves the upright prior or lies {height:.1f} m below the camera", **stats
+        )
+    if upright and abs(roll - roll0) > math.radians(max_roll_deg):
+        return _fallback(
+            rig,
+            f"ground plane rolled {math.degrees(roll - roll0):+.1f} deg from the prior (> {max_roll_deg:g})",
+            **stats,
         )
     if support < min_road_support:
         where = "of the lane ahead" if n_corridor < n_points else region
