@@ -79,9 +79,11 @@ PLANE_FILLS_VIEW = 0.6
 #: each other; at 3 m KITTI 00's pavement tilted the roll by 0.5 deg.
 CORRIDOR_HALF_WIDTH = 2.0
 #: Least share of the lane's points on the fitted plane for it to count as the road (the old whole-region inlier
-#: ratio threshold, now where the road is: 0.53-1.0 of the lane on 126 real pairs, KITTI 00, 06 and Karlsruhe 0023).
+#: ratio threshold, now where the road is: 0.81-0.96 of the lane on the 62 KITTI 00 and 06 pairs, 0.53-0.99 on
+#: Karlsruhe 0023's 64).
 MIN_ROAD_SUPPORT = 0.3
-#: Largest height (m) above or below the lane's plane at which a point beside the lane joins the fit: half a kerb.
+#: Largest height (m) above or below the lane's plane at which a point beside the lane joins the fit: well under a
+#: kerb (10-15 cm).
 GROWTH_HEIGHT = 0.05
 #: Largest roll (deg) of a ground plane from the prior's: a camera on a car is mounted within a few degrees of level
 #: and the body rolls 1-2 deg in a turn. The lane alone pins the roll loosely where disparities are a few px: without
@@ -218,15 +220,15 @@ def fit_ground(
     ``rig``'s pitch and roll (0 where NaN) are the upright prior and place the ground region: the rows more
     than ``horizon_margin`` * H below its horizon. Hypotheses tilted more than ``max_tilt_deg`` from the
     prior's up direction, or more than ``max_height`` m below the camera, are rejected, and so is a fitted plane
-    rolled more than ``max_roll_deg`` from the prior. The plane is fitted to the
-    points of the ego corridor, those within ``corridor_half_width`` m (at the rig's baseline) of the camera
-    sideways, |b (u - u0) / d|: the lane the car drives on, which parked cars, walls, kerbs and pavements beside
-    it do not reach (all points when the corridor holds fewer than ``min_points``). Inliers are within
-    ``tol_px`` + ``tol_rel`` * d of the plane, a tolerance the least-squares refits shrink towards 3 robust
-    sigmas of their residual (not below ``min_tol_px``), so points where another surface meets the ground
-    do not tilt the fit. The covariance of the least-squares refit is inflated by
+    rolled more than ``max_roll_deg`` from the prior. The plane is fitted to the points of the lane ahead, those
+    within ``corridor_half_width`` m (at the rig's baseline) of the camera sideways, |b (u - u0) / d|: where the car
+    drives, which parked cars, walls, kerbs and pavements beside it do not reach (all points when the lane holds
+    fewer than ``min_points``); it then grows to the region's points on it within ``growth_height`` m and is
+    refitted once. Inliers are within ``tol_px`` + ``tol_rel`` * d of the plane, a tolerance the least-squares
+    refits shrink towards 3 robust sigmas of their residual (not below ``min_tol_px``), so points where another
+    surface meets the ground do not tilt the fit. The covariance of the least-squares refit is inflated by
     ``correlated_pixels`` (matching windows make neighbouring disparities dependent). Weak evidence (few
-    points or inliers, fewer than ``min_road_support`` of the corridor's points on the plane, no upright plane,
+    points or inliers, fewer than ``min_road_support`` of the lane's points on the plane, no upright plane,
     sigma(pitch) over ``max_sigma_pitch_deg``, an RMS residual over ``max_residual`` m) returns
     the prior's pitch, roll and tz with ``reliable`` False and the reason. When the lane ahead gives no reliable
     plane (a car or a wall right ahead), the whole region is fitted instead and judged the same way; the lane's
