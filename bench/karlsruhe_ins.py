@@ -22,7 +22,7 @@ import numpy as np
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.core.images import read_pair
-from stereocalib.refine import selfcal
+from stereocalib.refine import adjustment, selfcal
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = ROOT.parent / "shared" / "data" / "real" / "karlsruhe_2010_03_09_drive_0023"
@@ -33,8 +33,8 @@ TURNING_DEG = 1.0
 def motions(pairs, intrinsics) -> np.ndarray:
     """(P, 6) motions of the pairs with the intrinsics held (Cauchy, then Huber at 0.25 px)."""
     held = selfcal._problem(pairs, [], dict(zip(selfcal.INTRINSICS, intrinsics)), {})
-    x, _, _ = selfcal._adjust(held, selfcal._initial_vector(held, pairs, intrinsics), 1.0, loss="cauchy")
-    x, _, _ = selfcal._adjust(held, x, 0.25)
+    x, _, _ = adjustment.adjust(held, selfcal._initial_vector(held, pairs, intrinsics), 1.0, loss="cauchy")
+    x, _, _ = adjustment.adjust(held, x, 0.25)
     return x[: 6 * len(pairs)].reshape(-1, 6)
 
 

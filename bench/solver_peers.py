@@ -29,7 +29,7 @@ from PIL import Image
 
 from stereocalib.atomic import atomic_write_text
 from stereocalib.io import cityscapes
-from stereocalib.refine import selfcal
+from stereocalib.refine import adjustment, selfcal
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "bench" / "work" / "data" / "drives"
@@ -53,7 +53,7 @@ def build(drive: int, points: int):
 
 def ours(problem, x0):
     t0 = time.perf_counter()
-    x, _, _ = selfcal._adjust(problem, x0.copy(), 1.0, iterations=200)
+    x, _, _ = adjustment.adjust(problem, x0.copy(), 1.0, iterations=200)
     return {"seconds": time.perf_counter() - t0, "x": x}
 
 
@@ -65,7 +65,8 @@ class PointCost:
 
     def residuals(self, intrinsics, motion, point):
         fx, u0, v0, doffs = intrinsics
-        first, second = selfcal.project_pair((fx, 1.0, u0, v0, doffs), motion[None], point[None], np.zeros(1, int))
+        values = (fx, 1.0, u0, v0, doffs)
+        first, second = adjustment.RECTIFIED.project(values, motion[None], point[None], np.zeros(1, int))
         return np.concatenate([first[0], second[0]]) - self.observed
 
 
@@ -127,7 +128,7 @@ def main() -> int:
     problem, x0, truth = build(args.drive, args.points)
     rows = {"ours (Schur LM, numpy)": ours(problem, x0), "pyceres 2.6 (SPARSE_SCHUR, Python costs)": peer(problem, x0)}
     for r in rows.values():  # both solutions under one cost: ours, Huber at 2 px per coordinate (Ceres' is per block)
-        r["cost"], r["fx"] = selfcal._robust(problem.residuals(r["x"]), "huber")[0], r["x"][0]
+        r["cost"], r["fx"] = adjustment.robust(problem.residuals(r["x"]), "huber")[0], r["x"][0]
     lines = [
         f"Command: `python bench/solver_peers.py --drive {args.drive} --points {args.points}`; rendered drive "
         f"{args.drive} ({problem.n_pairs} frame pairs, {len(problem.first)} points, {x0.size} unknowns), one thread, "

@@ -7,23 +7,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereocalib.refine import selfcal
+from stereocalib.refine import adjustment, selfcal
 from test_selfcal import PRIOR, PRIOR_SIGMA, TRUTH, W, drive
 
 
 def _toy_problem(n_pairs=3, counts=(2, 3, 0)):
     index = np.concatenate([np.full(c, p) for p, c in enumerate(counts)])
     n = len(index)
-    return selfcal._Problem(np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 2)), index, n_pairs, [], {}, {})
+    return adjustment.Problem(np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 2)), index, n_pairs, [], {}, {})
 
 
 @pytest.mark.parametrize("counts", [(2, 3, 0), (0, 2, 3), (2, 0, 3), (0, 0, 4), (1, 1, 1)])
 def test_per_pair_sums_count_every_point_whatever_pairs_are_empty(counts):
     """The old reduceat over clipped starts lost the last point when trailing pairs were empty ([2, 2, 0])."""
     problem = _toy_problem(counts=counts)
-    sums = selfcal._per_pair(problem, np.ones(len(problem.pair_index)))
+    sums = adjustment.per_pair(problem, np.ones(len(problem.pair_index)))
     np.testing.assert_array_equal(sums, counts)
-    blocks = selfcal._per_pair(problem, np.ones((len(problem.pair_index), 2, 2)))
+    blocks = adjustment.per_pair(problem, np.ones((len(problem.pair_index), 2, 2)))
     np.testing.assert_array_equal(blocks[:, 0, 0], counts)
 
 
@@ -79,8 +79,8 @@ def test_the_schur_step_is_the_dense_damped_gauss_newton_step(small_problem, dam
     dense system (H + damping diag(H_data)) dx = -g with the prior's Hessian scaled by (1 + damping)."""
     problem, x = small_problem
     noise = 50.0  # all residuals well below HUBER: weights 1, a plain least-squares problem
-    normal = selfcal._normal_equations(problem, x, problem.residuals(x), noise)
-    step = selfcal._step(problem, normal, damping)
+    normal = adjustment.normal_equations(problem, x, problem.residuals(x), noise)
+    step = adjustment.lm_step(problem, normal, damping)
     J, r = _dense(problem, x, noise)
     n_data = 8 * len(problem.first)
     H_data = J[:n_data].T @ J[:n_data]
@@ -111,13 +111,13 @@ def _final_normal(frames):
     pairs, _ = selfcal.select_pairs(frames, start)
     prior = {n: (TRUTH[n], PRIOR_SIGMA[n]) for n in ("fx", "u0", "v0")} | {"aspect": (1.0, selfcal.ASPECT_SIGMA)}
     problem = selfcal._problem(pairs, ["fx", "aspect", "u0", "v0"], {"doffs": 0.0}, prior)
-    x, _, _ = selfcal._adjust(problem, selfcal._initial_vector(problem, pairs, start), 0.3)
-    return problem, selfcal._adjust(problem, x, 0.3)[2]
+    x, _, _ = adjustment.adjust(problem, selfcal._initial_vector(problem, pairs, start), 0.3)
+    return problem, adjustment.adjust(problem, x, 0.3)[2]
 
 
 def test_the_pairs_scores_sum_to_the_priors_pull_at_the_optimum():
     problem, normal = _final_normal(drive(45.0, seed=1))
-    scores = selfcal._pair_scores(problem, normal)
+    scores = adjustment.pair_scores(problem, normal)
     total = scores.sum(axis=0) + normal.prior_gradient
     assert np.all(np.abs(total) < 1e-2 * np.sqrt(np.sum(scores**2, axis=0))), total
 
@@ -127,8 +127,8 @@ def test_the_sandwich_agrees_with_the_formal_covariance_when_the_noise_model_hol
     ratios = []
     for seed in range(3):
         problem, normal = _final_normal(drive(45.0, seed=seed))
-        formal = np.diag(selfcal._inverse(selfcal._intrinsic_information(problem, normal)))
-        ratios.append(np.sqrt(np.diag(selfcal._sandwich_covariance(problem, normal)) / formal))
+        formal = np.diag(adjustment.covariance_of(adjustment.intrinsic_information(problem, normal)))
+        ratios.append(np.sqrt(np.diag(adjustment.sandwich_covariance(problem, normal)) / formal))
     ratio = np.median(ratios, axis=0)
     assert np.all((ratio > 0.6) & (ratio < 1.7)), ratio
 
@@ -141,6 +141,6 @@ def test_the_sandwich_grows_when_the_pairs_disagree():
     for f in frames:
         f.right[:, 0] += g.normal(0, 1.5)
     problem, normal = _final_normal(frames)
-    formal = np.diag(selfcal._inverse(selfcal._intrinsic_information(problem, normal)))
-    sandwich = np.diag(selfcal._sandwich_covariance(problem, normal))
+    formal = np.diag(adjustment.covariance_of(adjustment.intrinsic_information(problem, normal)))
+    sandwich = np.diag(adjustment.sandwich_covariance(problem, normal))
     assert np.sqrt(sandwich[2] / formal[2]) > 2.0, (sandwich, formal)  # u0

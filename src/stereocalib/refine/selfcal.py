@@ -19,15 +19,12 @@ rendered ones do not (see DOFFS_SIGMA). The unknowns are the shared intrinsics (
 enter as residuals (value - prior) / sigma; known values are held fixed; the aspect a has a prior of 1 +-
 ``ASPECT_SIGMA`` (square pixels) unless fy is known or pixels are declared square (a = 1 exactly).
 
-Solver: Levenberg-Marquardt with central-difference Jacobians (one pair of residual evaluations per column kind,
-whatever the number of points), points and then motions eliminated by their Schur complements, so each step
-solves a system over the intrinsics alone. It starts from an fx profile of held adjustments, solves jointly under
-a Cauchy loss, drops badly fitting pairs and outlying points, and ends under a Huber loss. scipy's
-``least_squares`` (trf, sparse Jacobian, lsmr) was tried first and stopped 1.6 % off in fx on an exact drive: its
-inexact inner solve copes badly with the dense intrinsics block (docs/design.md section 6). The information of the
-intrinsics is that Schur complement at the solution (noise estimated from the residuals), checked by the sandwich
-covariance of the pairs' scores and calibrated on rendered drives (``SIGMA_SCALE``); how much of it the motion
-supplies, the observability, is ``data_sigma``: each intrinsic's sigma with its own prior taken out.
+Solver: the bundle-adjustment core of :mod:`stereocalib.refine.adjustment` with its rectified rig model. It starts
+from an fx profile of held adjustments, solves jointly under a Cauchy loss, drops badly fitting pairs and outlying
+points, and ends under a Huber loss. The information of the intrinsics is the Schur complement at the solution
+(noise estimated from the residuals), checked by the sandwich covariance of the pairs' scores and calibrated on
+rendered drives (``SIGMA_SCALE``); how much of it the motion supplies, the observability, is ``data_sigma``: each
+intrinsic's sigma with its own prior taken out.
 """
 
 from __future__ import annotations
@@ -39,6 +36,18 @@ from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
+
+from stereocalib.refine.adjustment import (
+    RECTIFIED,
+    Problem,
+    adjust,
+    covariance_of,
+    intrinsic_information,
+    noise_sigma,
+    restricted,
+    rotation_angles_deg,
+    sandwich_covariance,
+)
 
 #: SIFT keypoints per image.
 FEATURES = 2000
@@ -81,12 +90,6 @@ BAD_PAIR_FACTOR = 3.0
 #: rendering's and the matcher's systematic errors) no resampling of pairs can see; the floors are that part.
 SIGMA_SCALE = {"fx": 1.01, "u0": 1.18, "v0": 0.91}
 SIGMA_FLOOR_PX = {"fx": 0.41, "u0": 0.37, "v0": 1.01}
-#: Huber threshold of the adjustment, in noise sigmas.
-HUBER = 2.0
-#: Cauchy scale of the first solves [px of a point's RMS residual]: points far beyond it barely count.
-CAUCHY = 1.0
-#: The adjustment stops when a step lowers the cost by less than this fraction.
-TOLERANCE = 1e-7
 #: Residuals beyond this many noise sigmas are outliers (dropped before the final solve).
 OUTLIER_SIGMAS = 5.0
 #: Focal lengths tried to initialise the adjustment: prior fx times FOCAL_GRID by PnP; then a profile of held
@@ -96,7 +99,7 @@ PROFILE_STEP = 0.04
 PROFILE_RANGE = (0.6, 1.7)
 PROFILE_POINTS = 80
 
-INTRINSICS = ("fx", "aspect", "u0", "v0", "doffs")
+INTRINSICS = RECTIFIED.names
 #: Prior sigma [px] of the pair's disparity offset ``doffs``: what a rectified pair's residual toe-in (a rotation
 #: of the right camera about the vertical axis, doffs = fx x angle) or unequal principal points add to every
 #: disparity. Free by default: on the real Karlsruhe drive it comes out 1.60 +- 0.06 px, and held at 0 it pushed
@@ -237,296 +240,12 @@ def match_frames(a: StereoFeatures, b: StereoFeatures, i: int = 0, j: int = 1) -
     return FramePair(i, j, first, second, keys)
 
 
-# --- the model -----------------------------------------------------------------------------------------------
-def rotation_matrices(rotvecs: np.ndarray) -> np.ndarray:
-    """(P, 3) rotation vectors [rad] -> (P, 3, 3) rotation matrices (Rodrigues)."""
-    theta = np.linalg.norm(rotvecs, axis=1)
-    small = theta < 1e-12
-    k = rotvecs / np.where(small, 1.0, theta)[:, None]
-    K = np.zeros((len(rotvecs), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
-    return np.eye(3)[None] + s * K + (1 - c) * (K @ K)
-
-
-def rotation_angles_deg(rotvecs: np.ndarray) -> np.ndarray:
-    """Angles [deg, 0..180] of the rotations given by (P, 3) rotation vectors."""
-    R = rotation_matrices(rotvecs)
-    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
-
-
-def _pixels(intrinsics, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (u, v) of normalised coordinates (x, y) = (X / Z, Y / Z): fx, fy = aspect fx, the principal point."""
-    fx, aspect, u0, v0 = intrinsics[:4]
-    return fx * x + u0, aspect * fx * y + v0
-
-
-def _normalised(intrinsics, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The inverse of :func:`_pixels`."""
-    fx, aspect, u0, v0 = intrinsics[:4]
-    return (u - u0) / fx, (v - v0) / (aspect * fx)
-
-
-def _points_from_pixels(intrinsics, first: np.ndarray) -> np.ndarray:
-    """Point parameters (N, 3) [x, y, w]: normalised left coordinates and inverse depth w = 1 / Z [1 / baselines]
-    from frame-i observations (N, 4) [u_left, v_left, u_right, v_right] (w from the rectified disparity, with the
-    disparity offset ``doffs`` of the intrinsics removed)."""
-    doffs = intrinsics[4]
-    x, y = _normalised(intrinsics, first[:, 0], (first[:, 1] + first[:, 3]) / 2)
-    x_right, _ = _normalised(intrinsics, first[:, 2] - doffs, (first[:, 1] + first[:, 3]) / 2)
-    return np.stack([x, y, np.maximum(x - x_right, 1e-4)], axis=1)
-
-
-def project_pair(intrinsics, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
-    """Predicted observations of points ([x, y, w] in frame i: :func:`_points_from_pixels`) in frames i and j:
-    two (N, 4) arrays [u_left, v_left, u_right, v_right]. intrinsics: (fx, aspect, u0, v0, doffs); the right
-    camera sits one baseline along the optical x axis, its pixels shifted by doffs; motions: (P, 6) rotation
-    vector and translation [baselines] from frame i's optical frame to frame j's."""
-    doffs = intrinsics[4]
-    x, y, w = points.T
-    X = np.stack([x / w, y / w, 1.0 / w], axis=1)
-    R = rotation_matrices(motions[:, :3])[pair_index]
-    Xj = np.einsum("nab,nb->na", R, X) + motions[pair_index, 3:]
-    z = np.where(np.abs(Xj[:, 2]) < 1e-9, 1e-9, Xj[:, 2])
-    xj, yj, wj = Xj[:, 0] / z, Xj[:, 1] / z, 1.0 / z
-    out = []
-    for xs, ys, ws in ((x, y, w), (xj, yj, wj)):
-        u_left, v_left = _pixels(intrinsics, xs, ys)
-        u_right, v_right = _pixels(intrinsics, xs - ws, ys)
-        out.append(np.stack([u_left, v_left, u_right + doffs, v_right], axis=1))
-    return out[0], out[1]
-
-
-@dataclass
-class _Problem:
-    """The stacked observations of the frame pairs, which intrinsics are free, and their priors.
-
-    The unknowns x = [free intrinsics (k), motions (P x 6), points (N x 3: u, v, d in frame i)]."""
-
-    first: np.ndarray  # (N, 4) observations in frame i
-    second: np.ndarray  # (N, 4) observations in frame j
-    keys: np.ndarray  # (N, 2) observation keys (FramePair.keys)
-    pair_index: np.ndarray  # (N,) which pair each point belongs to
-    n_pairs: int
-    free: list[str]  # intrinsics optimised, in INTRINSICS order
-    fixed: dict[str, float]
-    prior: dict[str, tuple[float, float]]  # name -> (value, sigma) for free intrinsics with a prior
-
-    @property
-    def k(self) -> int:
-        return len(self.free)
-
-    def split(self, x: np.ndarray):
-        values = dict(self.fixed)
-        values.update(zip(self.free, x[: self.k]))
-        motions = x[self.k : self.k + 6 * self.n_pairs].reshape(-1, 6)
-        points = x[self.k + 6 * self.n_pairs :].reshape(-1, 3)
-        return tuple(values[n] for n in INTRINSICS), motions, points
-
-    def residuals(self, x: np.ndarray) -> np.ndarray:
-        """(N, 8) data residuals [px]: predicted minus observed, frame i then frame j."""
-        intrinsics, motions, points = self.split(x)
-        a, b = project_pair(intrinsics, motions, points, self.pair_index)
-        return np.hstack([a - self.first, b - self.second])
-
-    def prior_residuals(self, x: np.ndarray) -> np.ndarray:
-        values = dict(zip(self.free, x[: self.k]))
-        return np.array([(values[n] - m) / s for n, (m, s) in self.prior.items()])
-
-    def jacobians(self, x: np.ndarray):
-        """Central-difference Jacobians of the (N, 8) residuals: (N, 8, k + 6) for [intrinsics, own motion] and
-        (N, 8, 3) for the own point. A point's residuals depend only on its own point and its pair's motion, so
-        one pair of evaluations per column kind covers every point or pair at once. Central differences keep the
-        exact degeneracies exact (e.g. fx and the translations on a straight drive) to about 1e-10."""
-        k, P = self.k, self.n_pairs
-
-        def derivative(columns: slice | int, h) -> np.ndarray:
-            up, down = x.copy(), x.copy()
-            up[columns] += h
-            down[columns] -= h
-            step = 2 * (h[:, None] if np.ndim(h) else h)
-            return (self.residuals(up) - self.residuals(down)) / step
-
-        camera = np.empty((len(self.first), 8, k + 6))
-        point = np.empty((len(self.first), 8, 3))
-        for c in range(k):
-            camera[:, :, c] = derivative(c, 1e-5 * max(abs(x[c]), 1.0))
-        for c in range(6):
-            camera[:, :, k + c] = derivative(slice(k + c, k + 6 * P, 6), 1e-5)
-        pts = x[k + 6 * P :].reshape(-1, 3)
-        for c in range(3):
-            point[:, :, c] = derivative(slice(k + 6 * P + c, None, 3), 1e-5 * np.maximum(np.abs(pts[:, c]), 1.0))
-        return camera, point
-
-    def pair_starts(self) -> np.ndarray:
-        """Index of each pair's first point (points are stored pair by pair)."""
-        return np.searchsorted(self.pair_index, np.arange(self.n_pairs))
-
-
-def _robust(r: np.ndarray, loss: str) -> tuple[float, np.ndarray]:
-    """(cost, IRLS weights (N, 8)) of normalised residuals (N, 8). ``huber``: per coordinate, threshold
-    ``HUBER``. ``cauchy``: per point, on the squared norm e2 of its eight residuals with scale ``CAUCHY`` (a wrong
-    match is wrong in every coordinate, and Cauchy all but ignores it); used to find the basin before outliers
-    are known."""
-    if loss == "huber":
-        a = np.abs(r)
-        cost = np.where(a <= HUBER, 0.5 * a**2, HUBER * (a - 0.5 * HUBER))
-        return float(cost.sum()), np.where(a <= HUBER, 1.0, HUBER / np.maximum(a, 1e-300))
-    e2 = np.sum(r**2, axis=1)
-    c2 = CAUCHY**2 * r.shape[1]
-    cost = 0.5 * c2 * np.log1p(e2 / c2)
-    return float(cost.sum()), np.broadcast_to((1.0 / (1.0 + e2 / c2))[:, None], r.shape)
-
-
-def _per_pair(problem: _Problem, values: np.ndarray) -> np.ndarray:
-    """Sums of per-point arrays (N, ...) over each pair's points -> (P, ...); zero for a pair without points."""
-    starts = problem.pair_starts()
-    counts = np.diff(np.append(starts, len(values)))
-    sums = np.zeros((problem.n_pairs, *values.shape[1:]), dtype=values.dtype)
-    if len(values):  # segments between the starts of the non-empty pairs only: an empty pair has no segment
-        sums[counts > 0] = np.add.reduceat(values, starts[counts > 0], axis=0)
-    return sums
-
-
-@dataclass
-class _Normal:
-    """Gauss-Newton normal equations, per point and per pair. A point's camera block is [intrinsics (k), its pair's
-    motion (6)]; ``camera_hessian`` and ``camera_gradient`` are those blocks summed over each pair's points
-    (P, k + 6, k + 6) and (P, k + 6); the prior's terms are ``prior_hessian`` (k, k) and ``prior_gradient``."""
-
-    camera_hessian: np.ndarray
-    camera_gradient: np.ndarray
-    prior_hessian: np.ndarray
-    prior_gradient: np.ndarray
-    point_hessian: np.ndarray  # (N, 3, 3)
-    point_gradient: np.ndarray  # (N, 3)
-    cross: np.ndarray  # (N, 3, k + 6)
-
-
-def _normal_equations(
-    problem: _Problem, x: np.ndarray, residuals_px: np.ndarray, noise_px: float, loss: str = "huber"
-) -> _Normal:
-    """Normal equations of the robust cost of residuals / noise (IRLS weights, :func:`_robust`), prior included."""
-    camera, point = (j / noise_px for j in problem.jacobians(x))
-    r = residuals_px / noise_px
-    _, w = _robust(r, loss)
-    point_w = np.swapaxes(point * w[:, :, None], 1, 2)  # (N, 3, 8)
-    camera_w = np.swapaxes(camera * w[:, :, None], 1, 2)  # (N, k + 6, 8)
-    k = problem.k
-    prior_hessian, prior_gradient = np.zeros((k, k)), np.zeros(k)
-    pr = problem.prior_residuals(x)
-    for row, (name, (_, sigma)) in enumerate(problem.prior.items()):
-        c = problem.free.index(name)
-        prior_hessian[c, c] += 1.0 / sigma**2
-        prior_gradient[c] += pr[row] / sigma
-    return _Normal(
-        camera_hessian=_per_pair(problem, camera_w @ camera),
-        camera_gradient=_per_pair(problem, (camera_w @ r[:, :, None])[:, :, 0]),
-        prior_hessian=prior_hessian,
-        prior_gradient=prior_gradient,
-        point_hessian=point_w @ point,
-        point_gradient=(point_w @ r[:, :, None])[:, :, 0],
-        cross=point_w @ camera,
-    )
-
-
-def _reduced(problem: _Problem, normal: _Normal, damping: float):
-    """The system with points and motions eliminated: (S, g) over the free intrinsics, S dθ = -g, with Marquardt
-    damping on every diagonal; and the back-substitution terms (point Hessian inverses, per-pair motion blocks)."""
-    k = problem.k
-    eye3 = np.eye(3)
-    Hpp = normal.point_hessian * (1 + damping * eye3) + 1e-12 * eye3
-    Hpp_inv = np.linalg.inv(Hpp)
-    T = Hpp_inv @ normal.cross  # (N, 3, k + 6)
-    Hc = normal.camera_hessian - _per_pair(problem, np.swapaxes(normal.cross, 1, 2) @ T)
-    gc = normal.camera_gradient - _per_pair(problem, (np.swapaxes(T, 1, 2) @ normal.point_gradient[:, :, None])[..., 0])
-    diagonal = np.einsum("pii->pi", normal.camera_hessian)
-    Hc = Hc + damping * diagonal[:, :, None] * np.eye(k + 6)
-    A = Hc[:, :k, :k].sum(axis=0) + normal.prior_hessian * (1 + damping)
-    B = Hc[:, :k, k:]  # (P, k, 6)
-    C_inv = np.linalg.inv(Hc[:, k:, k:] + 1e-12 * np.eye(6))
-    BC = B @ C_inv
-    S = A - np.sum(BC @ np.swapaxes(B, 1, 2), axis=0)
-    g = gc[:, :k].sum(axis=0) + normal.prior_gradient - np.sum((BC @ gc[:, k:, None])[..., 0], axis=0)
-    return S, g, (Hpp_inv, B, C_inv, gc)
-
-
-def _step(problem: _Problem, normal: _Normal, damping: float) -> np.ndarray:
-    """The damped Gauss-Newton step over all unknowns [intrinsics, motions, points]."""
-    S, g, (Hpp_inv, B, C_inv, gc) = _reduced(problem, normal, damping)
-    d_theta = -np.linalg.solve(S, g) if problem.k else np.zeros(0)
-    d_motion = -(C_inv @ (gc[:, problem.k :] + np.swapaxes(B, 1, 2) @ d_theta)[..., None])[..., 0]  # (P, 6)
-    d_camera = np.hstack([np.broadcast_to(d_theta, (len(normal.cross), problem.k)), d_motion[problem.pair_index]])
-    coupled = normal.point_gradient + (normal.cross @ d_camera[:, :, None])[..., 0]
-    d_point = -(Hpp_inv @ coupled[:, :, None])[..., 0]
-    return np.concatenate([d_theta, d_motion.ravel(), d_point.ravel()])
-
-
-def _adjust(problem: _Problem, x: np.ndarray, noise_px: float, iterations: int = 50, loss: str = "huber"):
-    """Levenberg-Marquardt with points and motions eliminated, on the robust cost ``loss`` (:func:`_robust`) of
-    residuals / noise. -> (x, cost, normal equations at the solution)."""
-
-    def cost_of(x):
-        r = problem.residuals(x)
-        return _robust(r / noise_px, loss)[0] + 0.5 * float(np.sum(problem.prior_residuals(x) ** 2)), r
-
-    cost, r = cost_of(x)
-    damping = 1e-3
-    for _ in range(iterations):
-        normal = _normal_equations(problem, x, r, noise_px, loss)
-        improved = converged = False
-        while damping < 1e8:
-            try:
-                step = _step(problem, normal, damping)
-            except np.linalg.LinAlgError:
-                damping *= 10
-                continue
-            new_cost, new_r = cost_of(x + step)
-            if np.isfinite(new_cost) and new_cost < cost:
-                converged = cost - new_cost < TOLERANCE * cost
-                x, cost, r = x + step, new_cost, new_r
-                damping = max(damping / 3, 1e-9)
-                improved = True
-                break
-            damping *= 4
-        if not improved or converged:
-            break
-    return x, cost, _normal_equations(problem, x, r, noise_px, loss)
-
-
-def _intrinsic_information(problem: _Problem, normal: _Normal) -> np.ndarray:
-    """Information (inverse covariance) of the free intrinsics, points and motions eliminated, prior included."""
-    return _reduced(problem, normal, 0.0)[0]
-
-
-def _pair_scores(problem: _Problem, normal: _Normal) -> np.ndarray:
-    """(P, k) each pair's efficient score for the free intrinsics: its gradient with its own points and motion
-    eliminated (what the pair pulls on the intrinsics with; over all pairs they sum to minus the prior's pull at
-    the optimum)."""
-    _, _, (_, B, C_inv, gc) = _reduced(problem, normal, 0.0)
-    k = problem.k
-    return gc[:, :k] - (B @ C_inv @ gc[:, k:, None])[..., 0]
-
-
-def _sandwich_covariance(problem: _Problem, normal: _Normal) -> np.ndarray:
-    """Robust (sandwich) covariance of the free intrinsics: S^-1 (M + prior) S^-1, with S the reduced information,
-    M the scatter of the pairs' efficient scores (times P / (P - 1) for P pairs) and the prior's own information:
-    what the pairs' disagreement says, whatever the noise model. Infinite with fewer than 3 pairs."""
-    scores = _pair_scores(problem, normal)[np.unique(problem.pair_index)]
-    scores = scores - scores.mean(axis=0)
-    P = len(scores)
-    if P < 3:
-        return np.full((problem.k, problem.k), np.inf)
-    S_inv = _inverse(_intrinsic_information(problem, normal))
-    return S_inv @ (scores.T @ scores * P / (P - 1) + normal.prior_hessian) @ S_inv
-
-
+# --- the start -----------------------------------------------------------------------------------------------
 def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
     """Motion of frame i to frame j by PnP from frame i's triangulated points, and its mean squared residual
     (capped at 100 px^2 a point)."""
     fx, aspect, u0, v0 = intrinsics[:4]
-    x, y, w = _points_from_pixels(intrinsics, pair.first).T
+    x, y, w = RECTIFIED.points(intrinsics, pair.first).T
     X = np.stack([x / w, y / w, 1.0 / w], axis=1)
     K = np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]])
     seen = pair.second[:, :2].copy()
@@ -572,7 +291,7 @@ def _profiled_focal(pairs: Sequence[FramePair], intrinsics, fixed: dict[str, flo
             held = _problem(subset, [], values, {})
             if x is None:
                 x = _initial_vector(held, subset, tuple(values[k] for k in INTRINSICS))
-            x, cost, _ = _adjust(held, x, 1.0, iterations=10, loss="cauchy")
+            x, cost, _ = adjust(held, x, 1.0, iterations=10, loss="cauchy")
             profile[f] = cost
     return min(profile, key=profile.get)
 
@@ -630,58 +349,19 @@ def _longest_chain(pairs: Sequence[FramePair]) -> tuple[list[FramePair], list[tu
     return longest, spans
 
 
-def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> _Problem:
+def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> Problem:
     first = np.vstack([p.first for p in pairs])
     second = np.vstack([p.second for p in pairs])
     keys = np.vstack([p.keys for p in pairs])
     index = np.concatenate([np.full(len(p.first), k) for k, p in enumerate(pairs)])
-    return _Problem(first, second, keys, index, len(pairs), free, fixed, prior)
+    return Problem(first, second, keys, index, len(pairs), free, fixed, prior)
 
 
-def _initial_vector(problem: _Problem, pairs: Sequence[FramePair], intrinsics) -> np.ndarray:
+def _initial_vector(problem: Problem, pairs: Sequence[FramePair], intrinsics) -> np.ndarray:
     values = dict(zip(INTRINSICS, intrinsics))
     motions = np.concatenate([_initial_motion(p, intrinsics)[0] for p in pairs])
-    points = _points_from_pixels(intrinsics, problem.first)
+    points = RECTIFIED.points(intrinsics, problem.first)
     return np.concatenate([[values[n] for n in problem.free], motions, points.ravel()])
-
-
-def _subset(problem: _Problem, x: np.ndarray, keep: np.ndarray) -> tuple[_Problem, np.ndarray]:
-    """The problem and unknowns restricted to the points ``keep``."""
-    head = x[: problem.k + 6 * problem.n_pairs]
-    points = x[problem.k + 6 * problem.n_pairs :].reshape(-1, 3)[keep]
-    sub = _Problem(
-        problem.first[keep],
-        problem.second[keep],
-        problem.keys[keep],
-        problem.pair_index[keep],
-        problem.n_pairs,
-        problem.free,
-        problem.fixed,
-        problem.prior,
-    )
-    return sub, np.concatenate([head, points.ravel()])
-
-
-def _noise(r: np.ndarray, parameters: int = 0) -> float:
-    """Robust (MAD) standard deviation of the observations' noise [px] from the residuals ``r`` of a fit with
-    ``parameters`` unknowns, at least 0.05 px. Fitted residuals are smaller than the noise: their variance is
-    sigma^2 (n - p) / n, and each point's three parameters take 3 of its 8 coordinates (a factor 1.26 on sigma)."""
-    n = r.size
-    dof = math.sqrt(n / (n - parameters)) if 0 <= parameters < n else 1.0
-    return max(1.4826 * float(np.median(np.abs(r))) * dof, 0.05)
-
-
-def _inverse(information: np.ndarray) -> np.ndarray:
-    """Covariance of an information matrix; directions it does not constrain get infinite variance."""
-    if information.size == 0:
-        return np.zeros_like(information)
-    w, V = np.linalg.eigh((information + information.T) / 2)
-    finite = w > 1e-12 * max(float(w.max()), 1e-300)
-    cov = (V[:, finite] / w[finite]) @ V[:, finite].T
-    unconstrained = (np.abs(V[:, ~finite]) > 1e-6).any(axis=1)
-    cov[unconstrained, :] = np.inf
-    cov[:, unconstrained] = np.inf
-    return cov
 
 
 def self_calibrate(
@@ -795,22 +475,22 @@ def self_calibrate(
         initial = (_profiled_focal(pairs, intrinsics, fixed), *intrinsics[1:])
     stage("adjustment")
     held = _problem(pairs, [], {**dict(zip(INTRINSICS, initial)), **fixed}, {})
-    x, _, _ = _adjust(held, _initial_vector(held, pairs, initial), 1.0, loss="cauchy")
+    x, _, _ = adjust(held, _initial_vector(held, pairs, initial), 1.0, loss="cauchy")
     x = np.concatenate([[dict(zip(INTRINSICS, initial))[n] for n in free], x])
-    x, _, _ = _adjust(problem, x, 1.0, loss="cauchy")
+    x, _, _ = adjust(problem, x, 1.0, loss="cauchy")
 
     # Noise from the residuals; pairs that fit badly (a wrong motion or wrong matches) and outlying points are
     # dropped; then the final solve at that noise.
     r = problem.residuals(x)
-    noise = _noise(r, x.size)
+    noise = noise_sigma(r, x.size)
     per_pair = np.array([np.median(np.abs(r[problem.pair_index == p])) for p in range(problem.n_pairs)])
     bad_pairs = per_pair > BAD_PAIR_FACTOR * np.median(per_pair)
     inlier = np.all(np.abs(r) < OUTLIER_SIGMAS * noise, axis=1) & ~bad_pairs[problem.pair_index]
-    problem, x = _subset(problem, x, inlier)
-    x, _, _ = _adjust(problem, x, noise)
+    problem, x = restricted(problem, x, inlier)
+    x, _, _ = adjust(problem, x, noise)
     r = problem.residuals(x)
-    noise = _noise(r, x.size)
-    x, _, normal = _adjust(problem, x, noise)
+    noise = noise_sigma(r, x.size)
+    x, _, normal = adjust(problem, x, noise)
     r = problem.residuals(x)
 
     k = len(free)
@@ -820,14 +500,16 @@ def self_calibrate(
     # A keypoint matched in two pairs enters twice with the same noise: the motion's information counts each
     # observation once by dividing by the mean reuse (between 1 and 2).
     reuse = problem.keys.size / len(np.unique(problem.keys))
-    information = (_intrinsic_information(problem, normal) - prior_information) / reuse + prior_information
-    posterior = _inverse(information)
+    information = (intrinsic_information(problem, normal) - prior_information) / reuse + prior_information
+    posterior = covariance_of(information)
     # What the motion alone says of each intrinsic: its marginal with its own prior taken out (the others' kept).
-    data = np.diag([_inverse(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)])
+    data = np.diag(
+        [covariance_of(information - np.diag(np.eye(k)[c] * np.diag(prior_information)))[c, c] for c in range(k)]
+    )
     # The formal covariance knows only the noise; wrong matches that survive, moving objects and a pair's own
     # quirks make the estimate scatter more. The sandwich measures that scatter from the pairs' disagreement; the
     # larger of the two, calibrated on rendered drives (SIGMA_SCALE, SIGMA_FLOOR_PX), is the statistical sigma.
-    spread = np.diag(_sandwich_covariance(problem, normal)).copy()
+    spread = np.diag(sandwich_covariance(problem, normal)).copy()
     base = {}
     for c, name in enumerate(free):
         spread[c] = max(posterior[c, c], spread[c])
