@@ -133,6 +133,53 @@ def match_features(
     return pts1, pts2
 
 
+#: Template refinement of matches (:func:`refine_matches`): patch half-size [px], search radius [px], and the
+#: normalised cross-correlation a match must reach. A 23x23 patch halves the scatter of SIFT's own positions
+#: (median |dv| on exactly rectified renders: 0.1-0.23 px as detected, 0.05-0.1 px refined).
+REFINE_HALF = 11
+REFINE_SEARCH = 3
+REFINE_MIN_SCORE = 0.8
+
+
+def refine_matches(
+    left, right, pts_left: np.ndarray, pts_right: np.ndarray, *, half: int = REFINE_HALF, search: int = REFINE_SEARCH
+) -> tuple[np.ndarray, np.ndarray]:
+    """Matches refined to sub-pixel precision: each left point moves to its nearest pixel centre, and its right
+    point to where that pixel's (2 half + 1)² patch fits the right image best within +-search px (normalised
+    cross-correlation, parabolic peak in u and v). Matches near the border, scoring below REFINE_MIN_SCORE, or
+    peaking on the search border are dropped. Returns the kept (left, right) points (N, 2) (u, v) px."""
+    grey = [as_uint8(im) for im in (left, right)]
+    grey = [(g if g.ndim == 2 else cv2.cvtColor(g, cv2.COLOR_RGB2GRAY)).astype(np.float32) for g in grey]
+    H, W = grey[0].shape
+    reach = half + search
+    kept_left, kept_right = [], []
+    for (ul, vl), (ur, vr) in zip(np.rint(pts_left).astype(int), np.rint(pts_right).astype(int)):
+        if min(ul, vl, ur, vr) < reach or max(ul, ur) >= W - reach or max(vl, vr) >= H - reach:
+            continue
+        patch = grey[0][vl - half : vl + half + 1, ul - half : ul + half + 1]
+        area = grey[1][vr - reach : vr + reach + 1, ur - reach : ur + reach + 1]
+        score = cv2.matchTemplate(area, patch, cv2.TM_CCOEFF_NORMED)
+        j, i = np.unravel_index(int(np.argmax(score)), score.shape)
+        if score[j, i] < REFINE_MIN_SCORE or not (0 < i < 2 * search and 0 < j < 2 * search):
+            continue
+        du = 0.5 * (score[j, i - 1] - score[j, i + 1]) / (score[j, i - 1] - 2 * score[j, i] + score[j, i + 1])
+        dv = 0.5 * (score[j - 1, i] - score[j + 1, i]) / (score[j - 1, i] - 2 * score[j, i] + score[j + 1, i])
+        kept_left.append((ul, vl))
+        kept_right.append((ur - search + i + du, vr - search + j + dv))
+    return np.array(kept_left, dtype=np.float64).reshape(-1, 2), np.array(kept_right, dtype=np.float64).reshape(-1, 2)
+
+
+def row_offsets(left, right, *, limit: float = 3.0) -> np.ndarray:
+    """Vertical offsets v_right - v_left [px] of the SIFT matches of a rectified pair, refined by
+    :func:`refine_matches`; matches more than ``limit`` px off a row (wrong ones) are left out. A rectified pair's
+    rows align when the median |offset| is near the refinement's floor (0.05-0.1 px on our renders)."""
+    pts_left, pts_right = match_features(left, right, ratio=0.7)
+    near = np.abs(pts_left[:, 1] - pts_right[:, 1]) < limit
+    pts_left, pts_right = refine_matches(left, right, pts_left[near], pts_right[near])
+    dv = pts_right[:, 1] - pts_left[:, 1]
+    return dv[np.abs(dv) < limit]
+
+
 def estimate_relative_pose(
     left,
     right,
