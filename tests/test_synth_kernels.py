@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from stereocalib.synth import kernels
@@ -50,24 +51,24 @@ def test_box_and_sphere_hits_match_float64_geometry():
     assert np.mean(ids == i_ref[hit]) > 0.999  # only float32 near-ties may pick the other solid
 
 
-def test_tiled_culling_finds_the_same_nearest_hits_as_testing_everything():
-    """The base pass culls primitives by image tiles and depth tiers; it must lose no nearest hit."""
-    preset = get_preset("driving")
+@pytest.mark.parametrize("preset_name", ["driving", "raw", "raw-fisheye"])
+def test_tiled_culling_finds_the_same_nearest_hits_as_testing_everything(preset_name):
+    """The base pass culls primitives by image tiles (angle tiles through a distorting lens) and depth tiers;
+    it must lose no nearest hit."""
+    preset = get_preset(preset_name)
     for seed, episode in ((0, 0), (1, 3)):
         pair = sample_rig(preset, seed, episode, (160, 80))
-        ep = build_episode("driving", seed, episode)
+        ep = build_episode(preset_name, seed, episode)
         x, y, heading = ep.path.pose(float(ep.frame_s[2]))
         Rw = _rz(heading)
-        cam = Camera(
-            R=Rw @ pair.left_R, C=np.array([x, y, 0.0]) + Rw @ pair.left_t, fx=pair.fx, fy=pair.fy,
-            u0=pair.u0, v0=pair.v0, width=160, height=80,
-        )  # fmt: skip
-        view = View(frame_prims(ep, 2, cam.C[None]), cam, preset.far_m)
-        v, u = torch.meshgrid(torch.arange(80.0), torch.arange(160.0), indexing="ij")
-        u, v = u.reshape(-1), v.reshape(-1)
-        culled = view.cast(u, v)
-        n_solids = view.n_boxes + len(view._arrays[2])
-        everything = view.cast_candidates(u, v, torch.arange(2, 2 + n_solids).expand(len(u), n_solids).contiguous())
-        assert len(view.ids) < n_solids  # culling did leave solids out
-        assert torch.equal(culled.prim, everything.prim) and torch.equal(culled.t, everything.t)
-        assert (culled.prim >= 2).float().mean() > 0.2 and math.isfinite(float(culled.t.min()))
+        for R, t, lens in ((pair.left_R, pair.left_t, pair.left_lens), (pair.right_R, pair.right_t, pair.right_lens)):
+            cam = Camera(R=Rw @ R, C=np.array([x, y, 0.0]) + Rw @ t, lens=lens, width=160, height=80)
+            view = View(frame_prims(ep, 2, cam.C[None]), cam, preset.far_m)
+            v, u = torch.meshgrid(torch.arange(80.0), torch.arange(160.0), indexing="ij")
+            u, v = u.reshape(-1), v.reshape(-1)
+            culled = view.cast(u, v)
+            n_solids = view.n_boxes + len(view._arrays[2])
+            everything = view.cast_candidates(u, v, torch.arange(2, 2 + n_solids).expand(len(u), n_solids).contiguous())
+            assert len(view.ids) < n_solids  # culling did leave solids out
+            assert torch.equal(culled.prim, everything.prim) and torch.equal(culled.t, everything.t)
+            assert (culled.prim >= 2).float().mean() > 0.2 and math.isfinite(float(culled.t.min()))

@@ -21,7 +21,11 @@ def register(sub) -> None:
     p.add_argument(
         "--preset",
         default="driving",
-        help="rig and scene preset: driving (default), cvgl, drive (turning drives for self-calibration)",
+        help="rig and scene preset: driving (default), cvgl, drive (turning drives for self-calibration), "
+        "varied, plain, prototype; raw (raw, unrectified rigs on the drives of drive, 752x480: each camera its own "
+        "radial-tangential lens k1 k2 p1 p2, the right camera turned up to 3 deg about each axis; the exact "
+        "calibration of every pair in camera/ID.yml, an OpenCV stereo file K1 D1 K2 D2 R T), raw-fisheye (raw "
+        "with equidistant fisheye lenses k1..k4, HFoV 100-140 deg)",
     )
     p.add_argument("--pairs", default=None, help="number of stereo pairs (required unless --from)")
     p.add_argument("--size", default=None, help="image size WxH in px, e.g. 224x112 (default: the preset's)")

@@ -25,6 +25,13 @@ from ``distortion_coefficients``, ``D1``, ``distCoeffs`` or ``dist_coeffs`` (mus
 rectified projections ``P1`` and ``P2`` of ``cv2.stereoRectify`` are present, those (baseline =
 (P1[0,3] - P2[0,3]) / P1[0,0]; where ``T`` agrees with that to 1e-9, or that is NaN, -T[0] is taken, exactly).
 T is taken to be in metres. A file without T gives baseline NaN; one without the mount keys gives a NaN pose.
+
+Raw rigs (:class:`~stereocalib.core.lens.RawRig`, two lenses with distortion and a relative pose) have their own
+pair, :func:`dumps_raw` / :func:`loads_raw` (and :func:`write_raw` / :func:`read_raw`): ``image_width``,
+``image_height``, ``lens_model`` (pinhole, radtan or fisheye: D1/D2 are then OpenCV's 5-vector, (k1, k2, p1,
+p2[, k3]) or cv2.fisheye's (k1, k2, k3, k4)), ``colmap_model`` (informative), ``K1``, ``D1``, ``K2``, ``D2``,
+``R`` (3x3) and ``T`` (3x1, metres) with x_right = R x_left + T, the ``cv2.stereoCalibrate`` convention. A file
+without ``lens_model`` is read as radtan.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ import re
 import numpy as np
 
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.lens import MODELS, Lens, RawRig
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, read_text, write_text
 
@@ -50,6 +58,8 @@ MOUNT_KEYS = {
 K_KEYS = ("camera_matrix", "K1", "M1", "cameraMatrix")
 DISTORTION_KEYS = ("distortion_coefficients", "D1", "distCoeffs", "dist_coeffs")
 _RECTIFIED_TOLERANCE = 1e-9
+#: The matrices of a raw rig file and their shapes (None: a vector of any length).
+_RAW_FIELDS = {"K1": (3, 3), "D1": None, "K2": (3, 3), "D2": None, "R": (3, 3), "T": (3, 1)}
 
 
 def matrices(rig: StereoRig) -> dict[str, np.ndarray]:
@@ -221,3 +231,65 @@ def loads(text: str, source: str = "OpenCV YAML") -> StereoRig:
 def read(path: str | os.PathLike) -> StereoRig:
     """Read an OpenCV FileStorage calibration file."""
     return loads(read_text(path), str(path))
+
+
+def dumps_raw(rig: RawRig) -> str:
+    """A raw rig as OpenCV FileStorage YAML (keys in the module doc), written by ``cv2.FileStorage``."""
+    import cv2
+
+    fs = cv2.FileStorage("rig.yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    for line in (
+        "stereocalib raw stereo rig, in the names of cv2.stereoCalibrate: K1, D1 (left) and K2, D2 (right) in",
+        "OpenCV's D order, R, T: the right camera relative to the left (x_right = R x_left + T), optical frame",
+        "x right, y down, z forward, metres; pixel centres at integer coordinates.",
+    ):
+        fs.writeComment(line)
+    fs.write("image_width", rig.width)
+    fs.write("image_height", rig.height)
+    fs.write("lens_model", rig.model)
+    fs.write("colmap_model", rig.left.colmap_model)
+    for name, m in (
+        ("K1", rig.left.K),
+        ("D1", rig.left.D.reshape(1, -1)),
+        ("K2", rig.right.K),
+        ("D2", rig.right.D.reshape(1, -1)),
+        ("R", rig.R),
+        ("T", rig.T.reshape(3, 1)),
+    ):
+        fs.write(name, np.asarray(m, dtype=np.float64))
+    return fs.releaseAndGetString()
+
+
+def write_raw(rig: RawRig, path: str | os.PathLike) -> None:
+    """Write a raw rig atomically as OpenCV YAML (:func:`dumps_raw`)."""
+    write_text(path, dumps_raw(rig))
+
+
+def loads_raw(text: str, source: str = "OpenCV YAML") -> RawRig:
+    """Parse OpenCV FileStorage text with K1 D1 K2 D2 R T and the image size into a :class:`RawRig`."""
+    fs = _open(text, source)
+    try:
+        node = fs.getNode("lens_model")
+        model = "radtan" if node.empty() else node.string()
+        if model not in MODELS:
+            raise StereocalibError(f"{source}: field 'lens_model' {model!r}: expected one of {', '.join(MODELS)}")
+        found = {name: _mat(fs, (name,), shape, source) for name, shape in _RAW_FIELDS.items()}
+        size = [_scalar(fs, key, source) for key in ("image_width", "image_height")]
+    finally:
+        fs.release()
+    missing = [name for name, m in found.items() if m is None] + [
+        key for key, v in zip(("image_width", "image_height"), size) if math.isnan(v)
+    ]
+    if missing:
+        raise StereocalibError(f"{source}: missing field(s) {', '.join(missing)} of a raw stereo rig")
+    try:
+        left = Lens.from_opencv(found["K1"], found["D1"], model)
+        right = Lens.from_opencv(found["K2"], found["D2"], model)
+        return RawRig(left, right, found["R"], found["T"], int(size[0]), int(size[1]))
+    except StereocalibError as e:
+        raise StereocalibError(f"{source}: {e}") from None
+
+
+def read_raw(path: str | os.PathLike) -> RawRig:
+    """Read a raw rig from an OpenCV FileStorage file (:func:`loads_raw`)."""
+    return loads_raw(read_text(path), str(path))

@@ -21,6 +21,18 @@ the code) and stored in radians in every :class:`~stereocalib.StereoRig`.
     (1.8 + tz >= 0.2 m) stays above the road. Configuration c of a seed is the same for every episode
     c, c + 50, c + 100, ... (episodes beyond 50 are new drives with the same 50 rigs, as in the paper's
     123k pairs); configurations 0-24 are town 1, 25-49 town 2.
+
+``raw`` and ``raw-fisheye``: raw rigs (never rectified) on the drives of ``drive``, 752x480 (a WVGA machine-vision
+    sensor). Each camera has its own lens (:class:`RawLenses`): fx from a nominal HFoV, the right camera's fx
+    within +-3 % of the left's, fy/fx 0.99-1.01, principal point within +-3 % of the centre. ``raw``: radial-
+    tangential (OpenCV k1 k2 p1 p2), HFoV 60-90 deg as 2 atan(W / 2 fx), k1 -0.4..0.1, k2 -0.02..0.2, p1, p2
+    +-0.002 (EuRoC's MT9V034 lenses: k1 -0.28, k2 0.07, p 2e-4; KITTI's: k1 -0.37, k2 0.2, p 1e-3).
+    ``raw-fisheye``: equidistant (OpenCV fisheye k1..k4), HFoV 100-140 deg as W / fx (r = f theta), k1 +-0.05,
+    k2 +-0.03, k3 +-0.01, k4 +-0.005. A lens whose distortion folds within 1.1 times the image corners' radius
+    (not one-to-one over the image) is drawn again. The right camera is turned against the left by up to
+    +-3 deg about each axis and sits at the baseline (0.1-0.8 m to the left) plus +-2 cm forward and +-2 cm up.
+    Labels: the camera JSON holds the left lens's fx, fy, u0, v0, baseline = the distance between the optical
+    centres, and the left camera's mount; the truth of the pair is the :class:`~stereocalib.core.lens.RawRig`.
 """
 
 from __future__ import annotations
@@ -31,13 +43,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stereocalib.core.camera import StereoRig
+from stereocalib.core.camera import OPTICAL_FROM_CAMERA, StereoRig
+from stereocalib.core.lens import Lens, RawRig
 from stereocalib.errors import StereocalibError
 
 Range = tuple[float, float]
 
 # Seed-stream tags: every random number derives from (seed, episode[, frame], tag) through these.
 STREAM_RIG, STREAM_WORLD, STREAM_DRIVE, STREAM_FRAME, STREAM_SENSOR, STREAM_VARIETY = 11, 12, 13, 14, 15, 16
+
+
+@dataclass(frozen=True)
+class RawLenses:
+    """How the two cameras of a raw rig are drawn (every camera its own lens; ranges uniform, module docstring).
+
+    ``model`` is "radtan" or "fisheye"; the preset's ``hfov_deg`` gives the left camera's nominal fx (radtan:
+    W / (2 tan(hfov / 2)); fisheye: W / hfov, equidistant). ``coefficients`` are the ranges of the four
+    distortion coefficients in OpenCV's D order (radtan k1 k2 p1 p2, fisheye k1 k2 k3 k4). ``rotation_deg``
+    bounds the right camera's rotation relative to the left about each camera axis; ``forward_m`` and
+    ``up_m`` its offset beside the baseline, along the left camera's x_cam and z_cam."""
+
+    model: str
+    focal_spread: float  # the right camera's fx = the left's times 1 + U(-spread, spread)
+    fy_over_fx: Range
+    principal_offset: float  # fraction of W and H from the image centre, per camera
+    coefficients: tuple[Range, Range, Range, Range]
+    rotation_deg: float
+    forward_m: Range
+    up_m: Range
+
+
+#: A lens is drawn again when its distortion folds within this many times the image corners' normalised radius.
+FOLD_MARGIN = 1.1
+#: Draws of a lens before the ranges count as impossible (a programming error of the preset).
+LENS_DRAWS = 100
 
 
 @dataclass(frozen=True)
@@ -76,6 +115,7 @@ class Preset:
     center_turn: bool = False  # the frames are shifted along the drive so that its turn falls mid-episode
     variety: float = 0.0  # domain randomisation of the town styles and the light, 0 (none) to 1 (world.varied_style)
     plain: bool = False  # no trees, parked cars, haze or clouds; plaster facades (world.plain_style)
+    raw: RawLenses | None = None  # a raw rig (each camera its own lens and pose) instead of a rectified one
 
     def config_of(self, episode: int) -> int:
         """The rig configuration an episode uses (the episode itself when configurations are not fixed)."""
@@ -162,6 +202,37 @@ PRESETS["prototype"] = dataclasses.replace(
 )
 
 
+# Raw rigs (docs/design.md section 3.2): the drives of `drive`, each camera with its own lens and the right camera
+# turned and offset, at the size of a WVGA machine-vision sensor (EuRoC's MT9V034).
+PRESETS["raw"] = dataclasses.replace(
+    PRESETS["drive"],
+    name="raw",
+    size=(752, 480),
+    rectified=False,
+    hfov_deg=(60.0, 90.0),
+    raw=RawLenses(
+        model="radtan",
+        focal_spread=0.03,
+        fy_over_fx=(0.99, 1.01),
+        principal_offset=0.03,
+        coefficients=((-0.4, 0.1), (-0.02, 0.2), (-0.002, 0.002), (-0.002, 0.002)),
+        rotation_deg=3.0,
+        forward_m=(-0.02, 0.02),
+        up_m=(-0.02, 0.02),
+    ),
+)
+PRESETS["raw-fisheye"] = dataclasses.replace(
+    PRESETS["raw"],
+    name="raw-fisheye",
+    hfov_deg=(100.0, 140.0),
+    raw=dataclasses.replace(
+        PRESETS["raw"].raw,
+        model="fisheye",
+        coefficients=((-0.05, 0.05), (-0.03, 0.03), (-0.01, 0.01), (-0.005, 0.005)),
+    ),
+)
+
+
 def get_preset(name: str) -> Preset:
     """The preset called ``name``; an unknown name raises :class:`StereocalibError` listing the valid ones."""
     try:
@@ -177,7 +248,7 @@ def rng(seed: int, *keys: int) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class CameraPair:
-    """What the renderer needs of a rig: intrinsics (px) and both camera poses in the vehicle frame.
+    """What the renderer needs of a rig: each camera's lens and pose in the vehicle frame.
 
     ``left_R``/``right_R`` are vehicle-from-camera rotations (camera frame: x forward, y left, z up),
     ``left_t``/``right_t`` the camera centres in the vehicle frame (origin on the road, z up). ``rig`` holds
@@ -185,14 +256,19 @@ class CameraPair:
     """
 
     rig: StereoRig
-    fx: float
-    fy: float
-    u0: float
-    v0: float
+    left_lens: Lens
+    right_lens: Lens
     left_R: np.ndarray
     left_t: np.ndarray
     right_R: np.ndarray
     right_t: np.ndarray
+
+    def raw_rig(self, width: int, height: int) -> RawRig:
+        """The pair's exact calibration in OpenCV's convention: x_right = R x_left + T (optical frames, metres)."""
+        M = OPTICAL_FROM_CAMERA
+        R = M @ self.right_R.T @ self.left_R @ M.T
+        T = M @ self.right_R.T @ (self.left_t - self.right_t)
+        return RawRig(self.left_lens, self.right_lens, R, T, width, height)
 
 
 def _uniform(g: np.random.Generator, r: Range) -> float:
@@ -204,6 +280,8 @@ def sample_rig(preset: Preset, seed: int, episode: int, size: tuple[int, int] | 
     W, H = size or preset.size
     g = rng(seed, preset.config_of(episode), STREAM_RIG)
     hfov = math.radians(_uniform(g, preset.hfov_deg))
+    if preset.raw is not None:
+        return _sample_raw(preset, g, hfov, W, H)
     fx = W / (2.0 * math.tan(hfov / 2.0))
     fy = fx * _uniform(g, preset.fy_over_fx)
     if preset.rectified:
@@ -218,7 +296,8 @@ def sample_rig(preset: Preset, seed: int, episode: int, size: tuple[int, int] | 
         R = rig.rotation()
         t = rig.translation()
         right_t = t + R @ np.array([0.0, -baseline, 0.0])
-        return CameraPair(rig, fx, fy, u0, v0, R, t, R.copy(), right_t)
+        lens = Lens("pinhole", fx, fy, u0, v0)
+        return CameraPair(rig, lens, lens, R, t, R.copy(), right_t)
     # CVGL semantics: labels are the right camera's offsets from the fixed left mount (CARLA axes).
     u0 = v0 = W / 2
     dx, dy, dz = (_uniform(g, r) for r in (preset.tx, preset.ty, preset.tz))
@@ -233,4 +312,50 @@ def sample_rig(preset: Preset, seed: int, episode: int, size: tuple[int, int] | 
     rig = StereoRig(
         fx=fx, fy=fy, u0=u0, v0=v0, baseline=dx, tx=dx, ty=dy, tz=dz, pitch=math.radians(dpitch), yaw=0.0, roll=0.0
     )
-    return CameraPair(rig, fx, fy, u0, v0, left_R, left_t, right_R, right_t)
+    lens = Lens("pinhole", fx, fy, u0, v0)
+    return CameraPair(rig, lens, lens, left_R, left_t, right_R, right_t)
+
+
+def _draw_lens(spec: RawLenses, g: np.random.Generator, fx: float, W: int, H: int) -> Lens:
+    """One camera's lens around focal length ``fx`` [px], drawn again until it is one-to-one over the image."""
+    corners_u, corners_v = np.array([-0.5, W - 0.5, -0.5, W - 0.5]), np.array([-0.5, -0.5, H - 0.5, H - 0.5])
+    for _ in range(LENS_DRAWS):
+        fy = fx * _uniform(g, spec.fy_over_fx)
+        u0 = (W - 1) / 2 + spec.principal_offset * W * g.uniform(-1.0, 1.0)
+        v0 = (H - 1) / 2 + spec.principal_offset * H * g.uniform(-1.0, 1.0)
+        lens = Lens(spec.model, fx, fy, u0, v0, tuple(_uniform(g, r) for r in spec.coefficients))
+        radius = np.hypot(*lens.normalized(corners_u, corners_v))
+        if np.all(np.isfinite(radius)) and FOLD_MARGIN * radius.max() < lens.max_radius:
+            return lens
+    raise RuntimeError(f"no {spec.model} lens one-to-one over {W}x{H} in {LENS_DRAWS} draws: check the preset's ranges")
+
+
+def _sample_raw(preset: Preset, g: np.random.Generator, hfov: float, W: int, H: int) -> CameraPair:
+    """A raw rig: the mount as for ``driving``, each camera its own lens, the right camera turned and offset."""
+    spec = preset.raw
+    fx = W / hfov if spec.model == "fisheye" else W / (2.0 * math.tan(hfov / 2.0))
+    left = _draw_lens(spec, g, fx, W, H)
+    right = _draw_lens(spec, g, fx * (1.0 + spec.focal_spread * g.uniform(-1.0, 1.0)), W, H)
+    baseline = _uniform(g, preset.baseline)
+    tx, ty, tz = (_uniform(g, r) for r in (preset.tx, preset.ty, preset.tz))
+    pitch, yaw, roll = (math.radians(_uniform(g, r)) for r in (preset.pitch_deg, preset.yaw_deg, preset.roll_deg))
+    # The right camera in the left camera's frame: turned by Rz Ry Rx of small angles, centre beside the baseline.
+    dpitch, dyaw, droll = (math.radians(spec.rotation_deg * g.uniform(-1.0, 1.0)) for _ in range(3))
+    turn = StereoRig(pitch=dpitch, yaw=dyaw, roll=droll).rotation()
+    centre = np.array([_uniform(g, spec.forward_m), -baseline, _uniform(g, spec.up_m)])
+    mount = StereoRig(pitch=pitch, yaw=yaw, roll=roll)
+    R, t = mount.rotation(), np.array([tx, ty, tz])
+    rig = StereoRig(
+        fx=left.fx,
+        fy=left.fy,
+        u0=left.u0,
+        v0=left.v0,
+        baseline=float(np.linalg.norm(centre)),
+        tx=tx,
+        ty=ty,
+        tz=tz,
+        pitch=pitch,
+        yaw=yaw,
+        roll=roll,
+    )
+    return CameraPair(rig, left, right, R, t, R @ turn, t + R @ centre)

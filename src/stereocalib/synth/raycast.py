@@ -25,6 +25,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from stereocalib.core.camera import OPTICAL_FROM_CAMERA
+from stereocalib.core.lens import Lens
 from stereocalib.synth import kernels
 from stereocalib.synth.world import SIDEWALK, Prims
 
@@ -37,21 +39,28 @@ _EDGES = np.array([(i, i | bit) for bit in (1, 2, 4) for i in range(8) if not i 
 
 @dataclass(frozen=True)
 class Camera:
-    """Pinhole camera: world-from-camera rotation R (camera frame: x forward, y left, z up), centre C [m],
-    intrinsics fx, fy, u0, v0 [px] (pixel centres at integers) and image size (width, height) [px]."""
+    """A camera of the ray caster: world-from-camera rotation R (camera frame: x forward, y left, z up), centre
+    C [m], its :class:`~stereocalib.core.lens.Lens` (pixel centres at integers) and image size (width, height) [px]."""
 
     R: np.ndarray
     C: np.ndarray
-    fx: float
-    fy: float
-    u0: float
-    v0: float
+    lens: Lens
     width: int
     height: int
 
     def directions(self, u: Tensor, v: Tensor) -> Tensor:
-        """World-axis directions (N, 3) float32 of the rays through pixels (u, v); camera-x component 1."""
-        d_cam = torch.stack([torch.ones_like(u), -(u - self.u0) / self.fx, -(v - self.v0) / self.fy], -1)
+        """World-axis directions (N, 3) float32 of the rays through pixels (u, v); camera-x component 1.
+
+        A pinhole lens computes them in float32 as (1, -(u - u0) / fx, -(v - v0) / fy), the same bits as the
+        renders made before lenses; any other lens through :meth:`Lens.rays` (float64, exact distortion)."""
+        lens = self.lens
+        if lens.model == "pinhole":
+            d_cam = torch.stack([torch.ones_like(u), -(u - lens.u0) / lens.fx, -(v - lens.v0) / lens.fy], -1)
+        else:
+            ray = lens.rays(u.numpy(), v.numpy())  # optical frame, z = 1
+            if not np.isfinite(ray).all():
+                raise ValueError(f"pixels outside the one-to-one domain of {lens}")
+            d_cam = torch.from_numpy((ray @ OPTICAL_FROM_CAMERA).astype(np.float32))  # optical -> camera frame
         return d_cam @ torch.as_tensor(self.R.T, dtype=torch.float32)
 
 
@@ -68,9 +77,10 @@ class Hits:
 
 
 def _project_rects(corners: np.ndarray, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel bounding rectangles (K, 4) = (umin, umax, vmin, vmax) of convex solids given by their 8 corners
-    (K, 8, 3) relative to the camera centre, clipped at the near plane (NaN rows: entirely behind), and the
-    smallest depth x_cam of each clipped solid (K,) (a lower bound of the depth of any of its hits)."""
+    """Bounding rectangles (K, 4) = (xmin, xmax, ymin, ymax) in the normalised image plane (optical x/z, y/z) of
+    convex solids given by their 8 corners (K, 8, 3) relative to the camera centre, clipped at the near plane
+    (NaN rows: entirely behind), and the smallest depth x_cam of each clipped solid (K,) (a lower bound of the
+    depth of any of its hits). A pinhole projection of a convex solid is the hull of its corners' projections."""
     c = corners @ cam.R  # camera frame
     x = c[..., 0]
     a, b = c[:, _EDGES[:, 0]], c[:, _EDGES[:, 1]]
@@ -81,13 +91,85 @@ def _project_rects(corners: np.ndarray, cam: Camera) -> tuple[np.ndarray, np.nda
     pts = np.concatenate([c, e], axis=1)
     ok = np.concatenate([x >= NEAR, cross], axis=1)
     depth = np.where(ok, pts[..., 0], 1.0)
-    u = np.where(ok, cam.u0 - cam.fx * pts[..., 1] / depth, np.nan)
-    v = np.where(ok, cam.v0 - cam.fy * pts[..., 2] / depth, np.nan)
+    xn = np.where(ok, -pts[..., 1] / depth, np.nan)
+    yn = np.where(ok, -pts[..., 2] / depth, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: solids entirely behind the camera
-        rects = np.stack([np.nanmin(u, 1), np.nanmax(u, 1), np.nanmin(v, 1), np.nanmax(v, 1)], 1)
+        rects = np.stack([np.nanmin(xn, 1), np.nanmax(xn, 1), np.nanmin(yn, 1), np.nanmax(yn, 1)], 1)
         zmin = np.nanmin(np.where(ok, pts[..., 0], np.nan), 1)
     return rects, zmin
+
+
+class _PixelTiles:
+    """Tiles of TILE x TILE pixel centres, for a pinhole camera: a solid's normalised rectangle maps to pixels
+    by u = u0 + fx x, v = v0 + fy y."""
+
+    def __init__(self, cam: Camera) -> None:
+        self.cam = cam
+        self.ntx, self.nty = -(-cam.width // TILE), -(-cam.height // TILE)
+
+    def rects(self, rects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(visible (K,), tile rectangles (K, 4) = tx0, tx1, ty0, ty1 inclusive) of normalised rectangles."""
+        lens, W, H = self.cam.lens, self.cam.width, self.cam.height
+        eps = 1e-3  # px: pixels whose centre can lie in the rectangle, ceil(umin) .. floor(umax)
+        px = np.stack(
+            [np.ceil(lens.u0 + lens.fx * rects[:, 0] - eps), np.floor(lens.u0 + lens.fx * rects[:, 1] + eps)], 1
+        )
+        py = np.stack(
+            [np.ceil(lens.v0 + lens.fy * rects[:, 2] - eps), np.floor(lens.v0 + lens.fy * rects[:, 3] + eps)], 1
+        )
+        with np.errstate(invalid="ignore"):
+            visible = (px[:, 1] >= 0) & (px[:, 0] <= W - 1) & (py[:, 1] >= 0) & (py[:, 0] <= H - 1)
+            visible &= (px[:, 0] <= px[:, 1]) & (py[:, 0] <= py[:, 1])
+        px = np.clip(np.nan_to_num(px), 0, W - 1).astype(np.int64) // TILE
+        py = np.clip(np.nan_to_num(py), 0, H - 1).astype(np.int64) // TILE
+        return visible, np.concatenate([px, py], 1)
+
+    def rays(self, u: Tensor, v: Tensor, d: Tensor) -> Tensor:
+        """Tile index (N,) of the rays through the pixel centres (u, v)."""
+        return (v.to(torch.int64) // TILE) * self.ntx + u.to(torch.int64) // TILE
+
+
+class _AngleTiles:
+    """Tiles for a camera with distortion: a grid over the rays' horizontal and vertical angles atan(x), atan(y)
+    (x, y the normalised optical coordinates), as many tiles as pixel tiles. The map from the normalised plane
+    is monotone in each axis separately, so a solid's rectangle there stays a rectangle of angles: the culling
+    is as exact as for a pinhole, whatever the distortion. The grid spans the rays of the image border, which
+    bound every pixel's ray (the lens is one-to-one over the image)."""
+
+    EPS = 1e-5  # rad: float32 directions differ from the float64 rectangles by ~1e-7
+
+    def __init__(self, cam: Camera) -> None:
+        self.cam = cam
+        W, H = cam.width, cam.height
+        self.ntx, self.nty = -(-W // TILE), -(-H // TILE)
+        u = np.concatenate([np.arange(W), np.arange(W), np.zeros(H), np.full(H, W - 1)]).astype(np.float64)
+        v = np.concatenate([np.zeros(W), np.full(W, H - 1), np.arange(H), np.arange(H)]).astype(np.float64)
+        ray = cam.lens.rays(u, v)
+        a, b = np.arctan(ray[:, 0]), np.arctan(ray[:, 1])
+        self.lo = np.array([a.min(), b.min()]) - self.EPS
+        self.cell = (np.array([a.max(), b.max()]) + self.EPS - self.lo) / np.array([self.ntx, self.nty])
+
+    def _index(self, angle: np.ndarray, axis: int) -> np.ndarray:
+        return np.floor((angle - self.lo[axis]) / self.cell[axis])
+
+    def rects(self, rects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(visible (K,), tile rectangles (K, 4) = tx0, tx1, ty0, ty1 inclusive) of normalised rectangles."""
+        angles = np.arctan(rects)
+        tx = np.stack([self._index(angles[:, 0] - self.EPS, 0), self._index(angles[:, 1] + self.EPS, 0)], 1)
+        ty = np.stack([self._index(angles[:, 2] - self.EPS, 1), self._index(angles[:, 3] + self.EPS, 1)], 1)
+        with np.errstate(invalid="ignore"):
+            visible = (tx[:, 1] >= 0) & (tx[:, 0] <= self.ntx - 1) & (ty[:, 1] >= 0) & (ty[:, 0] <= self.nty - 1)
+        tx = np.clip(np.nan_to_num(tx), 0, self.ntx - 1).astype(np.int64)
+        ty = np.clip(np.nan_to_num(ty), 0, self.nty - 1).astype(np.int64)
+        return visible, np.concatenate([tx, ty], 1)
+
+    def rays(self, u: Tensor, v: Tensor, d: Tensor) -> Tensor:
+        """Tile index (N,) of the rays of world directions d (N, 3) (camera-x component 1)."""
+        d_cam = d.numpy().astype(np.float64) @ self.cam.R  # x forward = 1, y left, z up
+        tx = np.clip(self._index(np.arctan(-d_cam[:, 1] / d_cam[:, 0]), 0), 0, self.ntx - 1).astype(np.int64)
+        ty = np.clip(self._index(np.arctan(-d_cam[:, 2] / d_cam[:, 0]), 1), 0, self.nty - 1).astype(np.int64)
+        return torch.from_numpy(ty * self.ntx + tx)
 
 
 def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -120,27 +202,12 @@ class View:
         self._solids = (all_lo, all_hi)
         near_pt = np.clip(0.0, all_lo, all_hi)
         rects, zmin = _project_rects(_box_corners(all_lo, all_hi), cam)
-        W, H = cam.width, cam.height
-        # Pixels whose centre can lie in the rectangle: ceil(umin) .. floor(umax).
-        eps = 1e-3
-        px = np.stack([np.ceil(rects[:, 0] - eps), np.floor(rects[:, 1] + eps)], 1)
-        py = np.stack([np.ceil(rects[:, 2] - eps), np.floor(rects[:, 3] + eps)], 1)
-        with np.errstate(invalid="ignore"):
-            visible = (
-                (np.linalg.norm(near_pt, axis=1) < far)
-                & (px[:, 1] >= 0)
-                & (px[:, 0] <= W - 1)
-                & (py[:, 1] >= 0)
-                & (py[:, 0] <= H - 1)
-                & (px[:, 0] <= px[:, 1])
-                & (py[:, 0] <= py[:, 1])
-            )
-        self.ids = np.flatnonzero(visible)
+        self.tiles = _PixelTiles(cam) if cam.lens.model == "pinhole" else _AngleTiles(cam)
+        self.ntx, self.nty = self.tiles.ntx, self.tiles.nty
+        visible, tile_rect = self.tiles.rects(rects)
+        self.ids = np.flatnonzero(visible & (np.linalg.norm(near_pt, axis=1) < far))
         self.zmin = zmin
-        self.ntx, self.nty = -(-W // TILE), -(-H // TILE)
-        px = np.clip(px[self.ids], 0, W - 1).astype(np.int64) // TILE
-        py = np.clip(py[self.ids], 0, H - 1).astype(np.int64) // TILE
-        self.tile_rect = np.concatenate([px, py], 1)  # (K, 4) tx0, tx1, ty0, ty1 inclusive
+        self.tile_rect = np.ascontiguousarray(tile_rect[self.ids])  # (K, 4) tx0, tx1, ty0, ty1 inclusive
         f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
         self._arrays = (f32(lo), f32(hi), f32(centre), f32(radius[:, 0]))  # the solids, as the kernels take them
         self.ground_z = float(-cam.C[2])
@@ -158,7 +225,7 @@ class View:
         """Cast the rays through the pixel centres (u, v) (integer-valued float32, N)."""
         d = self.cam.directions(u, v)
         key = self._ground_keys(d)
-        tile = (v.to(torch.int64) // TILE) * self.ntx + u.to(torch.int64) // TILE
+        tile = self.tiles.rays(u, v, d)
         kernels.nearest_tiled(
             key.numpy(),
             d.numpy(),

@@ -13,7 +13,13 @@ shadows from the sun (a shadow ray per pixel centre), haze by distance, sky grad
 The sensor adds per-camera exposure and white balance (left and right differ slightly), a tone curve, gamma
 and Gaussian noise, then rounds to uint8.
 
+Both cameras are ray-cast through their own lens (:class:`~stereocalib.core.lens.Lens`): the rays of a raw
+preset's pixels carry the lens's exact distortion. Rays are scaled to x_cam = 1, so a hit's ray parameter is
+its depth.
+
 Disparity: ``driving`` (rectified): d = fx * baseline / x_cam of the left pixel centre, exact; 0 for sky.
+``raw``/``raw-fisheye``: the rectified-equivalent fx_left * baseline / x_cam of the left (distorted) pixel, with
+baseline = the distance between the optical centres (as for ``cvgl`` below); ``truth`` holds the exact rig.
 ``cvgl`` (the right camera is offset and rotated, not rectified, so no rectified disparity exists): d is the
 left camera's rectified-equivalent disparity fx * |baseline| / x_cam, i.e. the disparity a rectified partner
 at |baseline| would see. It keeps the map non-negative (0 = invalid, as everywhere), is exact and monotone in
@@ -33,8 +39,9 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.lens import RawRig
 from stereocalib.synth import textures
-from stereocalib.synth.presets import STREAM_FRAME, STREAM_SENSOR, get_preset, rng, sample_rig
+from stereocalib.synth.presets import STREAM_FRAME, STREAM_SENSOR, CameraPair, get_preset, rng, sample_rig
 from stereocalib.synth.raycast import Camera, Hits, View
 from stereocalib.synth.world import (
     FOLIAGE,
@@ -68,6 +75,7 @@ class RenderedSample:
     frame: int
     town: int
     config: int
+    truth: RawRig | None = None  # both lenses and the right camera's pose: the exact calibration of the pair
 
 
 def episode_of(preset: str, index: int) -> tuple[int, int]:
@@ -204,10 +212,20 @@ def _sensor(img: Tensor, g: np.random.Generator, gain: float, wb: np.ndarray, si
     return (x.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).numpy()
 
 
-def render_sample(
-    preset: str, seed: int, index: int, size: tuple[int, int] | None = None, antialias: int = 2, shadows: bool = True
-) -> RenderedSample:
-    """Render sample ``index`` of ``seed`` (see the module docstring for what is drawn from which seed)."""
+@dataclass
+class Frame:
+    """One frame placed in its world: the rig (``pair``), the episode, the frame number, both cameras (left,
+    right) in the world frame, and the frame's generator after the pose jitter (the reference pixel draws next)."""
+
+    pair: CameraPair
+    episode: Episode
+    frame: int
+    cameras: tuple[Camera, Camera]
+    jitter: np.random.Generator
+
+
+def frame_cameras(preset: str, seed: int, index: int, size: tuple[int, int] | None = None) -> Frame:
+    """The cameras of sample ``index`` of ``seed`` at ``size`` (W, H; default the preset's) in their world."""
     pr = get_preset(preset)
     W, H = size or pr.size
     episode, frame = episode_of(preset, index)
@@ -220,11 +238,22 @@ def render_sample(
     x, y = x - math.sin(heading) * lateral, y + math.cos(heading) * lateral
     Rw = _rz(heading)
     origin = np.array([x, y, 0.0])
-    cams = []
-    for R, t in ((pair.left_R, pair.left_t), (pair.right_R, pair.right_t)):
-        cams.append(
-            Camera(R=Rw @ R, C=origin + Rw @ t, fx=pair.fx, fy=pair.fy, u0=pair.u0, v0=pair.v0, width=W, height=H)
-        )
+    left, right = (
+        Camera(R=Rw @ R, C=origin + Rw @ t, lens=lens, width=W, height=H)
+        for R, t, lens in ((pair.left_R, pair.left_t, pair.left_lens), (pair.right_R, pair.right_t, pair.right_lens))
+    )
+    return Frame(pair, ep, frame, (left, right), gf)
+
+
+def render_sample(
+    preset: str, seed: int, index: int, size: tuple[int, int] | None = None, antialias: int = 2, shadows: bool = True
+) -> RenderedSample:
+    """Render sample ``index`` of ``seed`` (see the module docstring for what is drawn from which seed)."""
+    pr = get_preset(preset)
+    W, H = size or pr.size
+    episode, frame = episode_of(preset, index)
+    scene = frame_cameras(preset, seed, index, (W, H))
+    pair, ep, cams, gf = scene.pair, scene.episode, scene.cameras, scene.jitter
     prims = frame_prims(ep, frame, np.stack([c.C for c in cams]))
     shader = _Shader(ep, prims)
     sun_dir = ep.env.sun_dir if shadows else None
@@ -240,7 +269,7 @@ def render_sample(
 
     depth = left_hits.t.reshape(H, W)
     b = abs(pair.rig.baseline)
-    disparity = torch.where(torch.isfinite(depth), pair.fx * b / depth, 0.0).to(torch.float32).numpy()
+    disparity = torch.where(torch.isfinite(depth), pair.left_lens.fx * b / depth, 0.0).to(torch.float32).numpy()
     ground = (left_hits.prim.reshape(H, W) == _GROUND_ID).numpy() & (disparity > 0)
     cand = np.flatnonzero(ground.reshape(-1))
     if len(cand) == 0:  # no ground in view (never seen in practice): fall back to any valid pixel
@@ -259,6 +288,7 @@ def render_sample(
         frame=frame,
         town=ep.town,
         config=pr.config_of(episode),
+        truth=pair.raw_rig(W, H),
     )
 
 

@@ -9,6 +9,8 @@ One folder::
     disparity/ID.png     uint16, Cityscapes encoding p = round(256 d) + 1, d = (p - 1) / 256, 0 = invalid
                          (65535 = saturated, read as invalid; see SATURATED)
     camera/ID.json       Cityscapes camera JSON of the rig; its ``sample`` key holds the pair's labels row
+    camera/ID.yml        raw presets only: the exact rig (both lenses, R, T) as an OpenCV stereo file
+                         (:func:`stereocalib.io.opencv.dumps_raw`), written before the JSON
 
 IDs are the pair index zero-padded to :data:`ID_DIGITS` digits. Every file is written atomically (temporary file,
 then rename) and the camera JSON last, so a pair is finished exactly when its four files exist; a killed run
@@ -48,7 +50,7 @@ from stereocalib.core import images
 from stereocalib.core.camera import StereoRig
 from stereocalib.core.params import RIG_FIELDS
 from stereocalib.errors import StereocalibError
-from stereocalib.io import cityscapes
+from stereocalib.io import cityscapes, opencv
 from stereocalib.synth.presets import get_preset
 from stereocalib.synth.splits import BLOCK, SHARES, SPLITS, assign_splits, check_protocol
 
@@ -73,6 +75,8 @@ PNG_COMPRESS_LEVEL = 2
 #: Pairs per rendering task (one call of the render function).
 CHUNK = 16
 KINDS: tuple[str, ...] = ("left", "right", "disparity", "camera")
+#: The extra file of a raw preset's pair: its exact calibration, camera/ID.yml (an OpenCV stereo file).
+TRUTH = "truth"
 LABEL_COLUMNS: tuple[str, ...] = (
     ("id", "split", "episode", "frame", "town") + RIG_FIELDS + ("disparity", "u_ref", "v_ref")
 )
@@ -89,9 +93,18 @@ def pair_id(index: int) -> str:
 
 
 def pair_paths(root: str | os.PathLike, pid: str) -> dict[str, Path]:
-    """Paths of the four files of pair ``pid`` (keys :data:`KINDS`)."""
+    """Paths of the files of pair ``pid`` (keys :data:`KINDS` and :data:`TRUTH`, which only raw presets write)."""
     root = Path(root)
-    return {kind: root / kind / f"{pid}{'.json' if kind == 'camera' else '.png'}" for kind in KINDS}
+    paths = {kind: root / kind / f"{pid}{'.json' if kind == 'camera' else '.png'}" for kind in KINDS}
+    paths[TRUTH] = root / "camera" / f"{pid}.yml"
+    return paths
+
+
+def pair_kinds(preset: str) -> tuple[str, ...]:
+    """The files a pair of ``preset`` has, in writing order (the camera JSON last): :data:`KINDS`, and for a raw
+    preset (docs/design.md section 3.2) the truth file before the JSON."""
+    extra = (TRUTH,) if get_preset(preset).raw is not None else ()
+    return (*KINDS[:-1], *extra, KINDS[-1])
 
 
 def encode_disparity(disparity: np.ndarray) -> np.ndarray:
@@ -184,12 +197,14 @@ def _label_row(index: int, split: str, sample) -> dict[str, Any]:
     return row
 
 
-def _write_pair(root: Path, row: dict[str, Any], sample) -> None:
-    """The four files of one pair, each atomic, the camera JSON (the 'finished' mark) last."""
+def _write_pair(root: Path, row: dict[str, Any], sample, kinds: tuple[str, ...] = KINDS) -> None:
+    """The files ``kinds`` of one pair, each atomic, the camera JSON (the 'finished' mark) last."""
     paths = pair_paths(root, row["id"])
     atomic_write_bytes(paths["left"], png_bytes(np.asarray(sample.left, dtype=np.uint8)))
     atomic_write_bytes(paths["right"], png_bytes(np.asarray(sample.right, dtype=np.uint8)))
     atomic_write_bytes(paths["disparity"], png_bytes(encode_disparity(sample.disparity)))
+    if TRUTH in kinds:
+        atomic_write_text(paths[TRUTH], opencv.dumps_raw(sample.truth))
     record = {k: row[k] for k in ("id", "split", "episode", "frame", "town")}
     record.update({k: _num(row[k]) for k in ("disparity", "u_ref", "v_ref")})
     rig = StereoRig(**sample.rig.to_dict(), extra={**sample.rig.extra, "sample": record})
@@ -211,11 +226,13 @@ def png_complete(path: Path) -> bool:
         return False
 
 
-def _finished(root: Path, index: int) -> bool:
-    """Whether pair ``index`` is complete: its camera JSON (written last) and three whole PNGs. A pair whose PNG was
-    truncated (a disk problem, a copy cut short) counts as unfinished, so a resumed run renders it again."""
+def _finished(root: Path, index: int, kinds: tuple[str, ...] = KINDS) -> bool:
+    """Whether pair ``index`` is complete: its camera JSON (written last), three whole PNGs and the other files of
+    ``kinds``. A pair whose PNG was truncated (a disk problem, a copy cut short) counts as unfinished, so a resumed
+    run renders it again."""
     paths = pair_paths(root, pair_id(index))
-    return paths["camera"].exists() and all(png_complete(paths[k]) for k in ("left", "right", "disparity"))
+    pngs = all(png_complete(paths[k]) for k in ("left", "right", "disparity"))
+    return paths["camera"].exists() and pngs and all(paths[k].exists() for k in kinds if k not in KINDS)
 
 
 def _row_from_camera(path: Path) -> dict[str, Any]:
@@ -248,12 +265,13 @@ def _render_chunk(
         raise RuntimeError(f"render returned {len(samples)} samples for {len(indices)} indices")
     config_of = get_preset(preset).config_of
     splits = assign_splits(protocol, seed, indices, [config_of(s.episode) for s in samples])
+    kinds = pair_kinds(preset)
     rows = []
     for index, split, sample in zip(indices, splits, samples):
         if np.shape(sample.left) != (size[1], size[0], 3):
             raise RuntimeError(f"render returned a {np.shape(sample.left)} image for size {size}")
         row = _label_row(index, split, sample)
-        _write_pair(root, row, sample)
+        _write_pair(root, row, sample, kinds)
         rows.append(row)
     return rows
 
@@ -477,7 +495,8 @@ def write_dataset(
     _check_folder(root, meta)
     _open_folder(root, meta)
 
-    done = [i for i in range(lo, hi) if _finished(root, i)]
+    kinds = pair_kinds(preset)
+    done = [i for i in range(lo, hi) if _finished(root, i, kinds)]
     rows = {i: _row_from_camera(pair_paths(root, pair_id(i))["camera"]) for i in done}
     todo = [i for i in range(lo, hi) if i not in rows]
     chunks = [todo[k : k + chunk] for k in range(0, len(todo), chunk)]
@@ -502,7 +521,7 @@ def write_dataset(
         bar.close()
         # Also the pairs finished on disk by a chunk that did not complete (a worker died, Ctrl-C).
         for i in todo:
-            if i not in rows and _finished(root, i):
+            if i not in rows and _finished(root, i, kinds):
                 rows[i] = _row_from_camera(pair_paths(root, pair_id(i))["camera"])
         write_labels(root, rows)
     seconds = time.perf_counter() - start
@@ -564,16 +583,17 @@ def merge_shards(parts: list[str | os.PathLike], root: str | os.PathLike, progre
     for part, m in zip(parts, metas):
         owner.update(dict.fromkeys(range(*m["shard"]["range"]), part))
     rows, done = {}, 0
+    kinds = pair_kinds(first["preset"])
     for index in tqdm(range(pairs), unit="pair", desc="merge", disable=not progress):
         target = pair_paths(root, pair_id(index))
-        if not _finished(root, index):
-            if not _finished(owner[index], index):
+        if not _finished(root, index, kinds):
+            if not _finished(owner[index], index, kinds):
                 raise StereocalibError(
                     f"{owner[index]}: pair {pair_id(index)} missing or truncated; rerun its `stereocalib generate "
                     "--shard` to repair it"
                 )
             origin = pair_paths(owner[index], pair_id(index))
-            for kind in KINDS:
+            for kind in kinds:
                 _link_or_copy(origin[kind], target[kind])
         else:
             done += 1
@@ -616,7 +636,8 @@ def resplit_dataset(
     check_protocol(split)
     labels = read_labels(source)
     indices = [int(i) for i in labels["id"]]
-    broken = [i for i in indices if not _finished(source, i)]
+    kinds = pair_kinds(old["preset"])
+    broken = [i for i in indices if not _finished(source, i, kinds)]
     if broken:  # check everything before linking anything: no partial copy of a damaged source
         raise StereocalibError(
             f"{source}: {len(broken)} pair(s) missing or truncated (first: {pair_id(broken[0])}); rerun "
@@ -634,12 +655,12 @@ def resplit_dataset(
     rows, done = {}, 0
     for index, new_split in tqdm(list(zip(indices, splits)), unit="pair", desc="resplit", disable=not progress):
         target = pair_paths(root, pair_id(index))
-        if _finished(root, index):
+        if _finished(root, index, kinds):
             rows[index] = _row_from_camera(target["camera"])
             done += 1
             continue
         origin = pair_paths(source, pair_id(index))
-        for kind in ("left", "right", "disparity"):
+        for kind in kinds[:-1]:  # all but the camera JSON, which carries the split
             _link_or_copy(origin[kind], target[kind])
         data = json.loads(origin["camera"].read_text(encoding="utf-8"))
         data["sample"]["split"] = new_split
@@ -685,6 +706,7 @@ __all__ = [
     "decode_disparity",
     "encode_disparity",
     "pair_id",
+    "pair_kinds",
     "pair_paths",
     "read_labels",
     "read_meta",
