@@ -36,11 +36,11 @@ import os
 from pathlib import Path
 
 from stereocalib.core.camera import StereoRig
+from stereocalib.core.lens import COLMAP_PIXEL_OFFSET  # COLMAP coordinate of our pixel (0, 0) is 0.5
 from stereocalib.core.params import INTRINSICS
 from stereocalib.errors import StereocalibError
 from stereocalib.io import image_size, is_folder_target, numbers, parse_numbers, read_text, write_text
 
-PIXEL_CENTRE_OFFSET = 0.5  # COLMAP coordinate of our pixel (0, 0)
 CAMERAS_FILE = "cameras.txt"
 RIG_CONFIG_FILE = "rig_config.json"
 IMAGE_PREFIXES = ("left/", "right/")
@@ -88,8 +88,8 @@ def loads(text: str, source: str = "cameras.txt", camera_id: int | None = None) 
     return StereoRig(
         fx=fx,
         fy=fy,
-        u0=cx - PIXEL_CENTRE_OFFSET,
-        v0=cy - PIXEL_CENTRE_OFFSET,
+        u0=cx - COLMAP_PIXEL_OFFSET,
+        v0=cy - COLMAP_PIXEL_OFFSET,
         extra={"image_width": width, "image_height": height},
     )
 
@@ -148,7 +148,7 @@ def rig_config(rig: StereoRig, image_prefixes: tuple[str, str] = IMAGE_PREFIXES)
     if missing:
         raise StereocalibError(f"cannot write a COLMAP rig_config.json: unknown {', '.join(missing)}")
     left, right = image_prefixes
-    params = [float(rig.fx), float(rig.fy), rig.u0 + PIXEL_CENTRE_OFFSET, rig.v0 + PIXEL_CENTRE_OFFSET]
+    params = [float(rig.fx), float(rig.fy), rig.u0 + COLMAP_PIXEL_OFFSET, rig.v0 + COLMAP_PIXEL_OFFSET]
     camera = {"camera_model_name": "PINHOLE", "camera_params": params}
     return [
         {
@@ -178,7 +178,7 @@ def dumps(rig: StereoRig, width: int | None = None, height: int | None = None) -
     missing = [k for k in INTRINSICS if not math.isfinite(getattr(rig, k))]
     if missing:
         raise StereocalibError(f"cannot write COLMAP cameras.txt: unknown {', '.join(missing)}")
-    params = (rig.fx, rig.fy, rig.u0 + PIXEL_CENTRE_OFFSET, rig.v0 + PIXEL_CENTRE_OFFSET)
+    params = (rig.fx, rig.fy, rig.u0 + COLMAP_PIXEL_OFFSET, rig.v0 + COLMAP_PIXEL_OFFSET)
     line = f"PINHOLE {width} {height} " + " ".join(repr(float(p)) for p in params)
     return HEADER.format(n=2) + f"1 {line}\n2 {line}\n"
 
