@@ -116,10 +116,7 @@ def raw_cameras(calib: dict, frame_size: tuple[int, int]) -> tuple[RawRig, list[
     for camera, (x0, y0, x1, y1) in zip((1, 2), boxes):
         ox = SEARCH[0] + x0 + (x1 - x0 + 1 - width) // 2  # centred in the camera's own valid rectangle
         oy = SEARCH[2] + y0 + (y1 - y0 + 1 - height) // 2
-        K = calib[f"K{camera}"].copy()
-        K[0, 2] -= ox  # a crop moves the principal point (docs/design.md 1.3)
-        K[1, 2] -= oy
-        lenses.append(Lens.from_opencv(K, calib[f"D{camera}"], "radtan"))
+        lenses.append(Lens.from_opencv(calib[f"K{camera}"], calib[f"D{camera}"], "radtan").cropped(ox, oy))
         origins.append((ox, oy))
     return RawRig(lenses[0], lenses[1], calib["R"], calib["T"], width, height), origins
 

@@ -119,6 +119,16 @@ def test_colmap_models_are_colmaps():
     assert Lens.from_colmap("SIMPLE_PINHOLE", [400, 300.5, 200.5]) == Lens("pinhole", 400, 400, 300, 200)
 
 
+def test_resized_and_cropped_lenses_see_the_same_points_in_the_resized_and_cropped_images():
+    g = np.random.default_rng(13)
+    lens, points = _radtan(g, True), _points(g, 200, 0.6)
+    uv = lens.project(points)
+    np.testing.assert_allclose(lens.cropped(30, 12).project(points), uv - [30, 12], atol=1e-9)
+    half = lens.resized((W, H), (W // 2, H // 2))
+    np.testing.assert_allclose(half.project(points), (uv + 0.5) / 2 - 0.5, atol=1e-9)  # design.md 1.3
+    assert half.coefficients == lens.coefficients and lens.scaled(0.5) == half
+
+
 def test_opencv_vectors_round_trip():
     lens = Lens("radtan", 400, 401, 300, 200, (-0.3, 0.1, 1e-3, -1e-3, 0.02))
     assert Lens.from_opencv(lens.K, lens.D) == lens

@@ -23,11 +23,13 @@ is the special case of one shared pinhole lens, R = I and T = (-baseline, 0, 0).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from stereocalib.core.camera import StereoRig
 from stereocalib.errors import StereocalibError
 
 MODELS = ("pinhole", "radtan", "fisheye")
@@ -159,6 +161,25 @@ class Lens:
                 raise StereocalibError(f"COLMAP camera model FULL_OPENCV: rational terms k4 k5 k6 {rest[5:]} must be 0")
             rest = rest[:5]
         return cls(ours, fx, fy, cx - COLMAP_PIXEL_OFFSET, cy - COLMAP_PIXEL_OFFSET, tuple(rest))
+
+    # --- image transforms (docs/design.md 1.3: the arithmetic is StereoRig's) ----------------------------------
+    def _with_intrinsics(self, rig: StereoRig) -> Lens:
+        return dataclasses.replace(self, fx=rig.fx, fy=rig.fy, u0=rig.u0, v0=rig.v0)
+
+    def _as_rig(self) -> StereoRig:
+        return StereoRig(fx=self.fx, fy=self.fy, u0=self.u0, v0=self.v0)
+
+    def scaled(self, sx: float, sy: float | None = None) -> Lens:
+        """The lens seen in an image resized by (sx, sy); the distortion acts on normalised coordinates and stays."""
+        return self._with_intrinsics(self._as_rig().scaled(sx, sy))
+
+    def resized(self, old_size: tuple[int, int], new_size: tuple[int, int]) -> Lens:
+        """The lens for an image resized from (W, H) to (W', H')."""
+        return self._with_intrinsics(self._as_rig().resized(old_size, new_size))
+
+    def cropped(self, x0: float, y0: float) -> Lens:
+        """The lens for a crop whose top-left pixel is (x0, y0) of the original image."""
+        return self._with_intrinsics(self._as_rig().cropped(x0, y0))
 
     # --- distortion -------------------------------------------------------------------------------------------
     def _radtan(self) -> tuple[float, float, float, float, float]:
