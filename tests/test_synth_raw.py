@@ -11,6 +11,7 @@ import torch
 
 from stereocalib.cli import main
 from stereocalib.core.lens import RawRig
+from stereocalib.datasets.synthetic import SyntheticDataset
 from stereocalib.errors import StereocalibError
 from stereocalib.io import opencv
 from stereocalib.refine.essential import row_offsets
@@ -18,7 +19,7 @@ from stereocalib.synth.presets import get_preset, sample_rig
 from stereocalib.synth.raycast import View
 from stereocalib.synth.render import frame_cameras, render_samples
 from stereocalib.synth.world import frame_prims
-from stereocalib.synth.writer import pair_paths, write_dataset
+from stereocalib.synth.writer import merge_shards, pair_paths, resplit_dataset, write_dataset
 
 EXACT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
 
@@ -158,3 +159,19 @@ def test_generate_command_renders_and_resumes_a_raw_drive(tmp_path, capsys):
         main(["generate", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "raw (raw, unrectified rigs" in text and "camera/ID.yml" in text and "raw-fisheye" in text
+
+
+def test_shards_and_resplits_of_a_raw_dataset_carry_the_truth(tmp_path):
+    options = {"preset": "raw", "pairs": 4, "seed": 2, "size": (40, 24), "antialias": 1, "progress": False}
+    write_dataset(tmp_path / "single", **options)
+    parts = [tmp_path / f"part{k}" for k in range(2)]
+    for k, part in enumerate(parts):
+        write_dataset(part, shard=(k, 2), **options)
+    merge_shards(parts, tmp_path / "merged", progress=False)
+    resplit_dataset(tmp_path / "single", tmp_path / "episodes", "episodes", progress=False)
+    for i in range(4):
+        truth = pair_paths(tmp_path / "single", f"{i:06d}")["truth"].read_bytes()
+        for copy in ("merged", "episodes"):
+            assert pair_paths(tmp_path / copy, f"{i:06d}")["truth"].read_bytes() == truth
+    sample = SyntheticDataset(tmp_path / "episodes")[0]
+    assert opencv.read_raw(sample["meta"]["truth"]).width == 40

@@ -19,7 +19,7 @@ from stereocalib.core.params import RIG_FIELDS
 from stereocalib.datasets.sample import make_sample
 from stereocalib.errors import StereocalibError
 from stereocalib.synth.splits import SPLITS
-from stereocalib.synth.writer import decode_disparity, pair_paths, read_labels, read_meta, read_png
+from stereocalib.synth.writer import decode_disparity, pair_kinds, pair_paths, read_labels, read_meta, read_png
 
 
 class SyntheticDataset(Dataset):
@@ -27,12 +27,12 @@ class SyntheticDataset(Dataset):
 
     ``split``: "train", "val", "test" or None (all pairs). Labels come from labels.csv (the rig at the stored
     image size), images and the disparity map from the PNGs (invalid disparity -> NaN). ``meta`` of a sample: id,
-    index, episode, frame, town, split, preset and the four file paths. ``cache=True`` keeps decoded samples in
-    memory (per process, so per DataLoader worker); ``transform`` is applied to a shallow copy of the cached dict
-    on every access, so it must not modify the tensors in place. ``towns``: keep only pairs of these town
-    styles (the cross-town protocol). ``synth_right``: replace each right view by one synthesised from the left
-    image and its exact disparity (:func:`stereocalib.synth.warp.synthesize_right`, the paper's real-data
-    protocol).
+    index, episode, frame, town, split, preset and the file paths (a raw preset's ``truth`` too). ``cache=True``
+    keeps decoded samples in memory (per process, so per DataLoader worker); ``transform`` is applied to a shallow
+    copy of the cached dict on every access, so it must not modify the tensors in place. ``towns``: keep only
+    pairs of these town styles (the cross-town protocol). ``synth_right``: replace each right view by one
+    synthesised from the left image and its exact disparity (:func:`stereocalib.synth.warp.synthesize_right`, the
+    paper's real-data protocol).
     """
 
     def __init__(
@@ -76,7 +76,7 @@ class SyntheticDataset(Dataset):
             "town": int(row["town"]),
             "split": row["split"],
             "preset": self.meta["preset"],
-            **{k: str(p) for k, p in paths.items()},
+            **{k: str(paths[k]) for k in pair_kinds(self.meta["preset"])},
         }
         left, disparity = read_png(paths["left"]), decode_disparity(read_png(paths["disparity"]))
         if self.synth_right:

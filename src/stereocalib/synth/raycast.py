@@ -1,13 +1,16 @@
 """Batched ray casting of a street world on the CPU: analytic ray-plane, ray-box (slabs), ray-sphere.
 
-Rays of a pinhole camera start at its centre; they are cast in a world-aligned frame centred on the camera,
-so the scene is shifted once per camera (float64 in numpy, then float32 tensors) and every ray origin is 0.
-Ray directions carry a camera-frame x component of exactly 1, so the ray parameter t of a hit IS the depth
-x_cam along the optical axis (what the disparity d = fx * b / x_cam needs), not the ray length.
+Rays of a camera start at its centre, in the directions its :class:`~stereocalib.core.lens.Lens` gives each pixel
+(exact distortion); they are cast in a world-aligned frame centred on the camera, so the scene is shifted once
+per camera (float64 in numpy, then float32 tensors) and every ray origin is 0. Ray directions carry a camera-frame
+x component of exactly 1, so the ray parameter t of a hit IS the depth x_cam along the optical axis (what the
+disparity d = fx * b / x_cam needs), not the ray length.
 
-Culling: every primitive is projected into the image (its box corners, clipped at the near plane), giving a
-conservative pixel rectangle; rays are binned in TILE x TILE pixel tiles and each primitive is tested only
-against the rays of the tiles its rectangle covers (one flat, vectorised list of (primitive, ray) pairs).
+Culling: every primitive is projected into the normalised image plane (its box corners, clipped at the near
+plane), giving a conservative rectangle; rays are binned in tiles (a pinhole: TILE x TILE pixels; through a
+distorting lens: a grid of the rays' angles atan(x), atan(y), which keeps rectangles rectangles) and each primitive
+is tested only against the rays of the tiles its rectangle covers (one flat, vectorised list of (primitive, ray)
+pairs).
 The nearest hit per ray comes from one ``scatter_reduce(amin)`` over int64 keys (float32 bits of t << 21 |
 primitive id), which is exact and independent of evaluation order.
 
