@@ -186,6 +186,11 @@ class Lens:
         k1, k2, p1, p2, *k3 = self.coefficients
         return k1, k2, p1, p2, (k3[0] if k3 else 0.0)
 
+    def _radial(self, r2: np.ndarray) -> np.ndarray:
+        """The radtan radial factor 1 + k1 r² + k2 r⁴ + k3 r⁶ at r² = ``r2``."""
+        k1, k2, _, _, k3 = self._radtan()
+        return 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+
     def distort(self, x, y) -> tuple[np.ndarray, np.ndarray]:
         """Normalised undistorted (x, y) = (X/Z, Y/Z) -> distorted (xd, yd), float64 arrays (broadcast)."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
@@ -193,8 +198,8 @@ class Lens:
             return x.copy(), y.copy()
         r2 = x * x + y * y
         if self.model == "radtan":
-            k1, k2, p1, p2, k3 = self._radtan()
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            _, _, p1, p2, _ = self._radtan()
+            radial = self._radial(r2)
             return (
                 x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
                 y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
@@ -232,7 +237,7 @@ class Lens:
                 ex, ey = self.distort(x, y)
                 ex, ey = ex - xd, ey - yd
                 r2 = x * x + y * y
-                radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                radial = self._radial(r2)
                 dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r²
                 a = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x  # d xd / d x
                 b = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y  # d xd / d y = d yd / d x
@@ -248,9 +253,7 @@ class Lens:
         return np.where(ok, x, np.nan), np.where(ok, y, np.nan)
 
     def _radial_r(self, r: np.ndarray) -> np.ndarray:
-        k1, k2, _, _, k3 = self._radtan()
-        r2 = r * r
-        return r * (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+        return r * self._radial(r * r)
 
     def _radial_slope(self, r: np.ndarray) -> np.ndarray:
         k1, k2, _, _, k3 = self._radtan()
