@@ -22,6 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stereocalib.core.lens import Lens
+
+#: Distortion coefficients of each lens model a raw rig's cameras may have (OpenCV's D order; pinhole: none).
+LENS_COEFFICIENTS = {"pinhole": (), "radtan": ("k1", "k2", "p1", "p2"), "fisheye": ("k1", "k2", "k3", "k4")}
+
 #: Huber threshold of the adjustment, in noise sigmas.
 HUBER = 2.0
 #: Cauchy scale of the first solves [px of a point's RMS residual]: points far beyond it barely count.
@@ -46,6 +51,24 @@ def rotation_angles_deg(rotvecs: np.ndarray) -> np.ndarray:
     """Angles [deg, 0..180] of the rotations given by (P, 3) rotation vectors."""
     R = rotation_matrices(rotvecs)
     return np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
+
+
+def cartesian(points: np.ndarray) -> np.ndarray:
+    """(N, 3) point parameters [x, y, w] (normalised left coordinates, inverse depth) -> optical-frame points."""
+    x, y, w = points.T
+    return np.stack([x / w, y / w, 1.0 / w], axis=1)
+
+
+def moved(points: np.ndarray, motions: np.ndarray, pair_index: np.ndarray) -> np.ndarray:
+    """Frame-i points ([x, y, w]) in frame j's left optical frame: R X + t with each point's pair's motion
+    ((P, 6): rotation vector, translation [baselines])."""
+    R = rotation_matrices(motions[:, :3])[pair_index]
+    return np.einsum("nab,nb->na", R, cartesian(points)) + motions[pair_index, 3:]
+
+
+def _safe_depth(z: np.ndarray) -> np.ndarray:
+    """Depths kept off zero (a point passing through a camera's plane gives large residuals, not infinities)."""
+    return np.where(np.abs(z) < 1e-9, 1e-9, z)
 
 
 class RectifiedModel:
@@ -73,6 +96,11 @@ class RectifiedModel:
         x_right, _ = self.normalised(intrinsics, first[:, 2] - doffs, (first[:, 1] + first[:, 3]) / 2)
         return np.stack([x, y, np.maximum(x - x_right, 1e-4)], axis=1)
 
+    def ideal_left(self, intrinsics, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The left camera matrix K and left pixels (N, 2) as a pinhole with K sees them (for PnP): as they are."""
+        fx, aspect, u0, v0 = intrinsics[:4]
+        return np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]]), np.array(uv, dtype=np.float64)
+
     def project(self, intrinsics, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
         """Predicted observations of points ([x, y, w] in frame i: :meth:`points`) in frames i and j:
         two (N, 4) arrays [u_left, v_left, u_right, v_right]. intrinsics: (fx, aspect, u0, v0, doffs); the right
@@ -80,10 +108,8 @@ class RectifiedModel:
         vector and translation [baselines] from frame i's optical frame to frame j's."""
         doffs = intrinsics[4]
         x, y, w = points.T
-        X = np.stack([x / w, y / w, 1.0 / w], axis=1)
-        R = rotation_matrices(motions[:, :3])[pair_index]
-        Xj = np.einsum("nab,nb->na", R, X) + motions[pair_index, 3:]
-        z = np.where(np.abs(Xj[:, 2]) < 1e-9, 1e-9, Xj[:, 2])
+        Xj = moved(points, motions, pair_index)
+        z = _safe_depth(Xj[:, 2])
         xj, yj, wj = Xj[:, 0] / z, Xj[:, 1] / z, 1.0 / z
         out = []
         for xs, ys, ws in ((x, y, w), (xj, yj, wj)):
@@ -94,6 +120,77 @@ class RectifiedModel:
 
 
 RECTIFIED = RectifiedModel()
+
+
+class RawModel:
+    """A raw rig: two lenses of one model (core.lens), each its own fx, fy, u0, v0 and distortion, and the right
+    camera's pose x_right = R x_left + T (OpenCV's convention) with R a rotation vector (rx, ry, rz) [rad] and T of
+    unit length (the baseline is the unit) along (-1, ty, tz) / |(-1, ty, tz)|: a horizontal rig, the right camera
+    to the right. Parameter names: ``left.fx`` ... ``left.k1`` ..., ``right.*``, ``rx ry rz``, ``ty tz``."""
+
+    def __init__(self, lens: str = "radtan") -> None:
+        if lens not in LENS_COEFFICIENTS:
+            raise ValueError(f"lens model {lens!r}: one of {', '.join(LENS_COEFFICIENTS)}")
+        self.lens = lens
+        camera = ("fx", "fy", "u0", "v0", *LENS_COEFFICIENTS[lens])
+        self.camera_names = camera
+        self.names = (*(f"left.{n}" for n in camera), *(f"right.{n}" for n in camera), "rx", "ry", "rz", "ty", "tz")
+
+    def rig(self, values) -> tuple[Lens, Lens, np.ndarray, np.ndarray]:
+        """(left lens, right lens, R (3, 3), T (3,) of unit length) of a parameter tuple in :attr:`names` order."""
+        c = len(self.camera_names)
+        lenses = [Lens(self.lens, *values[o : o + 4], tuple(values[o + 4 : o + c])) for o in (0, c)]
+        rx, ry, rz, ty, tz = values[2 * c :]
+        R = rotation_matrices(np.array([[rx, ry, rz]], dtype=np.float64))[0]
+        T = np.array([-1.0, ty, tz]) / math.sqrt(1.0 + ty * ty + tz * tz)
+        return lenses[0], lenses[1], R, T
+
+    def values(self, left: Lens, right: Lens, R: np.ndarray, T: np.ndarray) -> tuple[float, ...]:
+        """The parameter tuple of a rig (T's length is dropped: it is the unit)."""
+        import cv2
+
+        T = np.asarray(T, dtype=np.float64).reshape(3)
+        rotation = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].ravel()
+        cameras = [(lens.fx, lens.fy, lens.u0, lens.v0, *lens.coefficients) for lens in (left, right)]
+        return (*cameras[0], *cameras[1], *rotation, T[1] / -T[0], T[2] / -T[0])
+
+    @staticmethod
+    def _pixels(lens: Lens, X: np.ndarray) -> np.ndarray:
+        z = _safe_depth(X[:, 2])
+        xd, yd = lens.distort(X[:, 0] / z, X[:, 1] / z)
+        return np.stack([lens.fx * xd + lens.u0, lens.fy * yd + lens.v0], axis=1)
+
+    def points(self, values, first: np.ndarray) -> np.ndarray:
+        """Point parameters (N, 3) [x, y, w] from frame-i observations (N, 4) [u_left, v_left, u_right, v_right]:
+        both rays undistorted and the left one's depth triangulated (least squares); far or untriangulable
+        points get w = 1e-4 (10,000 baselines)."""
+        left, right, R, T = self.rig(values)
+        xl, yl = left.normalized(first[:, 0], first[:, 1])
+        xr, yr = right.normalized(first[:, 2], first[:, 3])
+        d = np.stack([xl, yl, np.ones_like(xl)], axis=1) @ R.T  # the left ray in the right frame
+        r = np.stack([xr, yr, np.ones_like(xr)], axis=1)
+        # Z d + T = lam r: the normal equations of [d, -r] [Z, lam] = -T.
+        a, b, c = np.sum(d * d, 1), -np.sum(d * r, 1), np.sum(r * r, 1)
+        e, f = -(d @ T), r @ T
+        depth = (e * c - b * f) / (a * c - b * b)
+        w = np.where(np.isfinite(depth) & (depth > 1e-4), 1.0 / np.where(depth > 1e-4, depth, 1.0), 1e-4)
+        return np.stack([np.nan_to_num(xl), np.nan_to_num(yl), np.minimum(w, 1e4)], axis=1)
+
+    def ideal_left(self, values, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The left camera matrix K and left pixels (N, 2) undistorted, as a pinhole with K sees them (for PnP;
+        NaN outside the lens's domain)."""
+        left = self.rig(values)[0]
+        x, y = left.normalized(uv[:, 0], uv[:, 1])
+        return left.K, np.stack([left.fx * x + left.u0, left.fy * y + left.v0], axis=1)
+
+    def project(self, values, motions: np.ndarray, points: np.ndarray, pair_index: np.ndarray):
+        """Predicted observations of points ([x, y, w] in frame i's left camera: :meth:`points`) in frames i and j:
+        two (N, 4) arrays [u_left, v_left, u_right, v_right] [px]."""
+        left, right, R, T = self.rig(values)
+        out = []
+        for X in (cartesian(points), moved(points, motions, pair_index)):
+            out.append(np.hstack([self._pixels(left, X), self._pixels(right, X @ R.T + T)]))
+        return out[0], out[1]
 
 
 @dataclass
@@ -110,7 +207,7 @@ class Problem:
     free: list[str]  # the model's parameters optimised, in its order
     fixed: dict[str, float]
     prior: dict[str, tuple[float, float]]  # name -> (value, sigma) for free intrinsics with a prior
-    model: RectifiedModel = RECTIFIED  # how the rig's parameters project a point
+    model: RectifiedModel | RawModel = RECTIFIED  # how the rig's parameters project a point
 
     @property
     def k(self) -> int:

@@ -39,8 +39,10 @@ import numpy as np
 
 from stereocalib.refine.adjustment import (
     RECTIFIED,
+    Normal,
     Problem,
     adjust,
+    cartesian,
     covariance_of,
     intrinsic_information,
     noise_sigma,
@@ -241,16 +243,17 @@ def match_frames(a: StereoFeatures, b: StereoFeatures, i: int = 0, j: int = 1) -
 
 
 # --- the start -----------------------------------------------------------------------------------------------
-def _initial_motion(pair: FramePair, intrinsics) -> tuple[np.ndarray, float]:
-    """Motion of frame i to frame j by PnP from frame i's triangulated points, and its mean squared residual
-    (capped at 100 px^2 a point)."""
-    fx, aspect, u0, v0 = intrinsics[:4]
-    x, y, w = RECTIFIED.points(intrinsics, pair.first).T
-    X = np.stack([x / w, y / w, 1.0 / w], axis=1)
-    K = np.array([[fx, 0, u0], [0, aspect * fx, v0], [0, 0, 1.0]])
-    seen = pair.second[:, :2].copy()
+def _initial_motion(pair: FramePair, intrinsics, model=RECTIFIED) -> tuple[np.ndarray, float]:
+    """Motion of frame i to frame j by PnP from frame i's triangulated points (``model``'s, with its parameters
+    ``intrinsics``), and its mean squared residual (capped at 100 px^2 a point)."""
+    X = cartesian(model.points(intrinsics, pair.first))
+    K, seen = model.ideal_left(intrinsics, pair.second[:, :2])
+    usable = np.all(np.isfinite(seen), axis=1)
+    X, seen = X[usable], seen[usable]
+    if len(X) < 6:
+        return np.zeros(6), math.inf
     # RANSAC (threshold 1 % of the image width: the prior intrinsics may be far off), then all points refined.
-    threshold = 0.01 * max(2.0 * abs(u0), 100.0)
+    threshold = 0.01 * max(2.0 * abs(K[0, 2]), 100.0)
     ok, rvec, tvec, _ = cv2.solvePnPRansac(
         X, seen, K, None, iterationsCount=200, reprojectionError=threshold, flags=cv2.SOLVEPNP_EPNP
     )
@@ -296,7 +299,7 @@ def _profiled_focal(pairs: Sequence[FramePair], intrinsics, fixed: dict[str, flo
     return min(profile, key=profile.get)
 
 
-def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[FramePair], int]:
+def select_pairs(frames: Sequence[StereoFeatures], intrinsics, model=RECTIFIED) -> tuple[list[FramePair], int]:
     """For each frame i, the partner among i + 1 ... i + MAX_GAP that shares the most points (at least
     MIN_PAIR_POINTS; capped at MAX_POINTS), with its rotation by PnP with the prior intrinsics; and the number of
     candidate pairs tried. Reliable matches first: the rotation that makes the intrinsics observable comes from
@@ -310,7 +313,7 @@ def select_pairs(frames: Sequence[StereoFeatures], intrinsics) -> tuple[list[Fra
             pair = match_frames(frames[i], frames[j], i, j)
             if pair is None:
                 continue
-            motion, _ = _initial_motion(pair, intrinsics)
+            motion, _ = _initial_motion(pair, intrinsics, model)
             pair.rotation_deg = float(rotation_angles_deg(motion[None, :3])[0])
             if best is None or len(pair.first) > len(best.first):
                 best = pair
@@ -349,19 +352,44 @@ def _longest_chain(pairs: Sequence[FramePair]) -> tuple[list[FramePair], list[tu
     return longest, spans
 
 
-def _problem(pairs: Sequence[FramePair], free, fixed, prior) -> Problem:
+def _problem(pairs: Sequence[FramePair], free, fixed, prior, model=RECTIFIED) -> Problem:
     first = np.vstack([p.first for p in pairs])
     second = np.vstack([p.second for p in pairs])
     keys = np.vstack([p.keys for p in pairs])
     index = np.concatenate([np.full(len(p.first), k) for k, p in enumerate(pairs)])
-    return Problem(first, second, keys, index, len(pairs), free, fixed, prior)
+    return Problem(first, second, keys, index, len(pairs), free, fixed, prior, model)
 
 
 def _initial_vector(problem: Problem, pairs: Sequence[FramePair], intrinsics) -> np.ndarray:
-    values = dict(zip(INTRINSICS, intrinsics))
-    motions = np.concatenate([_initial_motion(p, intrinsics)[0] for p in pairs])
-    points = RECTIFIED.points(intrinsics, problem.first)
+    """The start [free parameters, PnP motions, triangulated points] from the model's parameter tuple."""
+    values = dict(zip(problem.model.names, intrinsics))
+    motions = np.concatenate([_initial_motion(p, intrinsics, problem.model)[0] for p in pairs])
+    points = problem.model.points(intrinsics, problem.first)
     return np.concatenate([[values[n] for n in problem.free], motions, points.ravel()])
+
+
+def robust_solve(problem: Problem, pairs: Sequence[FramePair], start) -> tuple[Problem, np.ndarray, Normal, dict]:
+    """The adjustment of ``problem`` (its pairs ``pairs``) from the model's parameter tuple ``start``: the motions
+    and points first with the parameters held (Cauchy loss), then all jointly (Cauchy); the noise from the
+    residuals; pairs that fit badly (a wrong motion or wrong matches) and outlying points dropped; then the final
+    solves under the Huber loss at that noise. -> (the problem of the inliers, its solution, its normal equations,
+    {noise_px, inlier (mask over the given points), bad_pairs (mask over the pairs), residuals})."""
+    names = problem.model.names
+    held = _problem(pairs, [], {**dict(zip(names, start)), **problem.fixed}, {}, problem.model)
+    x, _, _ = adjust(held, _initial_vector(held, pairs, start), 1.0, loss="cauchy")
+    x = np.concatenate([[dict(zip(names, start))[n] for n in problem.free], x])
+    x, _, _ = adjust(problem, x, 1.0, loss="cauchy")
+    r = problem.residuals(x)
+    noise = noise_sigma(r, x.size)
+    per_pair = np.array([np.median(np.abs(r[problem.pair_index == p])) for p in range(problem.n_pairs)])
+    bad_pairs = per_pair > BAD_PAIR_FACTOR * np.median(per_pair)
+    inlier = np.all(np.abs(r) < OUTLIER_SIGMAS * noise, axis=1) & ~bad_pairs[problem.pair_index]
+    problem, x = restricted(problem, x, inlier)
+    x, _, _ = adjust(problem, x, noise)
+    noise = noise_sigma(problem.residuals(x), x.size)
+    x, _, normal = adjust(problem, x, noise)
+    report = {"noise_px": noise, "inlier": inlier, "bad_pairs": bad_pairs, "residuals": problem.residuals(x)}
+    return problem, x, normal, report
 
 
 def self_calibrate(
@@ -474,24 +502,8 @@ def self_calibrate(
     if "fx" in free:
         initial = (_profiled_focal(pairs, intrinsics, fixed), *intrinsics[1:])
     stage("adjustment")
-    held = _problem(pairs, [], {**dict(zip(INTRINSICS, initial)), **fixed}, {})
-    x, _, _ = adjust(held, _initial_vector(held, pairs, initial), 1.0, loss="cauchy")
-    x = np.concatenate([[dict(zip(INTRINSICS, initial))[n] for n in free], x])
-    x, _, _ = adjust(problem, x, 1.0, loss="cauchy")
-
-    # Noise from the residuals; pairs that fit badly (a wrong motion or wrong matches) and outlying points are
-    # dropped; then the final solve at that noise.
-    r = problem.residuals(x)
-    noise = noise_sigma(r, x.size)
-    per_pair = np.array([np.median(np.abs(r[problem.pair_index == p])) for p in range(problem.n_pairs)])
-    bad_pairs = per_pair > BAD_PAIR_FACTOR * np.median(per_pair)
-    inlier = np.all(np.abs(r) < OUTLIER_SIGMAS * noise, axis=1) & ~bad_pairs[problem.pair_index]
-    problem, x = restricted(problem, x, inlier)
-    x, _, _ = adjust(problem, x, noise)
-    r = problem.residuals(x)
-    noise = noise_sigma(r, x.size)
-    x, _, normal = adjust(problem, x, noise)
-    r = problem.residuals(x)
+    problem, x, normal, solve = robust_solve(problem, pairs, initial)
+    noise, inlier, bad_pairs, r = solve["noise_px"], solve["inlier"], solve["bad_pairs"], solve["residuals"]
 
     k = len(free)
     prior_information = np.zeros((k, k))
