@@ -182,15 +182,15 @@ DOMAIN_PARAMS = ("fx", "fy", "u0", "v0", "baseline", "tz", "pitch")
 
 def scale_free_errors(result, truth: StereoRig) -> dict[str, float]:
     """The network's signed errors in its scale-free quantities, at the window it saw (NaN: no truth)."""
-    from stereocalib.inference.uncertainty import scale_free
+    from stereocalib.core.scale_free import to_scale_free
 
     x0, y0, w, h = result.diagnostics["crop"]
-    size = np.array([[w, h]], dtype=np.float64)
+    size = np.array([w, h], dtype=np.float64)
     shift = {"u0": x0, "v0": y0}
     out = {}
     for name in DOMAIN_PARAMS:
         pred, true = getattr(result.rig, name) - shift.get(name, 0), getattr(truth, name) - shift.get(name, 0)
-        out[name] = float(scale_free(name, np.array([pred]), size)[0] - scale_free(name, np.array([true]), size)[0])
+        out[name] = float(to_scale_free(name, pred, size) - to_scale_free(name, true, size))
     return out
 
 

@@ -1,5 +1,5 @@
-"""The architecture: a light core install, an instant --help, layers that import only downward, one inference
-path (evaluate predicts exactly what `predict` does)."""
+"""The architecture: an instant --help, layers that import only downward, one inference path (evaluate predicts
+exactly what `predict` does). The light core install (no torch) is tests/test_core_install.py's."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import tomllib
 from PIL import Image
 
 from stereocalib.assets import example_files
@@ -21,8 +20,6 @@ from stereocalib.inference.calibrator import SHIPPED_DIR, Calibrator
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src" / "stereocalib"
-#: What calibrating a pair must not need (the extras [train], [bench], [pretrained]).
-HEAVY = ("lightning", "pandas", "matplotlib", "skimage", "tensorboard", "kornia", "timm", "torchvision")
 #: Layer of each top-level module/package (docs/design.md section 9): a module imports only from layers <= its own.
 LAYERS = {
     "errors": 0, "atomic": 0, "_version": 0, "core": 1, "io": 2, "models": 3, "refine": 4, "inference": 5,
@@ -33,36 +30,6 @@ LAYERS = {
 PEERS = {("datasets", "synth"), ("training", "datasets"), ("training", "synth"), ("evaluation", "datasets"),
          ("evaluation", "synth"), ("benchmark", "evaluation"), ("benchmark", "synth"), ("benchmark", "training"),
          ("__main__", "cli"), ("atomic", "errors"), ("web", "viz")}  # fmt: skip
-
-BLOCKER = """
-import importlib.abc, sys
-BLOCKED = {blocked!r}
-class Blocker(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
-            raise ModuleNotFoundError("blocked for this test: " + name)
-sys.meta_path.insert(0, Blocker())
-from stereocalib.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
-
-
-def test_core_dependencies_are_what_a_pair_needs():
-    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    core = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in meta["dependencies"]}
-    assert core <= {"torch", "numpy", "pillow", "opencv-python-headless", "safetensors", "tqdm", "pyyaml"}
-    assert {"train", "bench", "onnx", "pretrained"} <= set(meta["optional-dependencies"])
-    assert not any("kornia" in d for group in meta["optional-dependencies"].values() for d in group)
-
-
-def test_predict_refine_runs_with_the_heavy_packages_blocked(tmp_path):
-    files = example_files()
-    code = BLOCKER.format(blocked=set(HEAVY))
-    r = subprocess.run([sys.executable, "-c", code, "predict", files["left"], files["right"], "--refine", "--json"],
-                       capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
-    assert out["intrinsic"]["fx"] > 0 and out["diagnostics"]["refine"]["used"] in (True, False)
 
 
 def test_help_imports_neither_torch_nor_numpy():

@@ -231,3 +231,10 @@ def test_inference_copy_keeps_the_outputs_and_the_trained_state(backbone, head):
         with torch.no_grad():
             torch.testing.assert_close(fast(left, right), model(left, right), rtol=1e-4, atol=1e-4)
     assert all(torch.equal(v, model.state_dict()[k]) for k, v in state.items())
+
+
+def test_the_config_vocabulary_is_what_the_models_build():
+    """models.config names the backbones without PyTorch (for model.json in the core install): the ones built."""
+    from stereocalib.models.config import BACKBONE_NAMES
+
+    assert tuple(BACKBONES) == BACKBONE_NAMES

@@ -43,6 +43,16 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)\n")
 
 
+def add_backend(parser: argparse.ArgumentParser) -> None:
+    """The ``--backend`` option of the commands that calibrate (checked by :meth:`Calibrator.load`)."""
+    parser.add_argument(
+        "--backend",
+        metavar="onnx|torch",
+        help="what runs the network: onnx (ONNX Runtime, the core install) or torch (the [torch] extra); "
+        "default: the fastest available (onnx on the CPU for a shipped model, torch for a checkpoint)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="stereocalib",

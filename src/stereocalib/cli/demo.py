@@ -11,6 +11,7 @@ import math
 import sys
 
 from stereocalib.assets import example_files
+from stereocalib.cli import add_backend
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 
 
@@ -18,6 +19,7 @@ def register(sub) -> None:
     p = sub.add_parser("demo", help="calibrate the bundled example pair with the shipped model")
     p.add_argument("--model", help="a checkpoint or shipped-model folder instead of the shipped model")
     p.add_argument("--no-refine", action="store_true", help="the network's estimate only")
+    add_backend(p)
     p.set_defaults(func=run)
 
 
@@ -28,7 +30,7 @@ def run(args) -> int:
     from stereocalib.io import cityscapes
 
     truth = cityscapes.read(files["camera"])
-    calibrator = Calibrator.load(args.model)
+    calibrator = Calibrator.load(args.model, backend=args.backend)
     result = calibrator.predict(files["left"], files["right"], refine=not args.no_refine)
     rig = result.rig
     out = sys.stdout

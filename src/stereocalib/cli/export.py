@@ -3,6 +3,7 @@
 Examples::
 
     stereocalib export --onnx model.onnx                                  # the shipped model
+    stereocalib export --onnx src/stereocalib/weights/model.onnx          # regenerate the shipped ONNX file
     stereocalib export --checkpoint runs/mn/best.ckpt --onnx model.onnx
     stereocalib export --checkpoint runs/mn/best.ckpt --ship src/stereocalib/weights --data data/driving
 
@@ -68,7 +69,7 @@ def run(args) -> int:
     if args.onnx:
         from stereocalib.inference.calibrator import Calibrator
 
-        calibrator = Calibrator.load(args.checkpoint)
+        calibrator = Calibrator.load(args.checkpoint, backend="torch")
         calibrator.export_onnx(args.onnx)
         error = check_onnx(calibrator, args.onnx)
         if not error <= TOLERANCE:

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from stereocalib.cli import add_backend
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 from stereocalib.errors import StereocalibError
 from stereocalib.io import FORMATS
@@ -47,6 +48,7 @@ def register(sub) -> None:
     p.add_argument("--left-dir", help="sequence mode: folder (or glob) of left images, paired with --right-dir by name")
     p.add_argument("--right-dir", help="sequence mode: folder (or glob) of right images")
     p.add_argument("--model", help="trained checkpoint (.ckpt) or shipped-model folder (default: the shipped model)")
+    add_backend(p)
     p.add_argument(
         "--format", choices=FORMATS, default="cityscapes", help="calibration file format (default cityscapes)"
     )
@@ -247,7 +249,7 @@ def run(args) -> int:
 
     from stereocalib.inference.calibrator import Calibrator
 
-    calibrator = Calibrator.load(args.model, tta=not args.no_mirror)
+    calibrator = Calibrator.load(args.model, tta=not args.no_mirror, backend=args.backend)
     if sequence:
         from tqdm import tqdm
 

@@ -14,6 +14,7 @@ handle_file(left), handle_file(right), api_name="/calibrate")``, the known-value
 
 from __future__ import annotations
 
+from stereocalib.cli import add_backend
 from stereocalib.errors import StereocalibError
 
 
@@ -25,6 +26,7 @@ def register(sub) -> None:
     )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=7860, help="port to listen on (default 7860)")
+    add_backend(p)
     p.set_defaults(func=run)
 
 
@@ -45,7 +47,7 @@ def run(args) -> int:
     from stereocalib import web
     from stereocalib.inference.calibrator import Calibrator
 
-    calibrator = Calibrator.load()  # once per server, before the first request
+    calibrator = Calibrator.load(backend=args.backend)  # once per server, before the first request
     app = web.build_app(calibrator)
     print(f"stereocalib serve: http://{args.host}:{args.port}/ (Ctrl-C to stop)", flush=True)
     try:

@@ -166,8 +166,19 @@ def decode_disparity(p: np.ndarray, offset: float) -> np.ndarray:
     )
 
 
+def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (size[1], size[0], 3) uint8, the network-input resize without PyTorch: Pillow's
+    bilinear filter with its support widened when shrinking, the antialiasing :func:`resize` does (equal to it on
+    uint8 images but for rare one-level rounding differences; tested)."""
+    if rgb.shape[1] == size[0] and rgb.shape[0] == size[1]:
+        return rgb
+    image = Image.fromarray(np.ascontiguousarray(rgb))
+    return np.asarray(image.resize(tuple(size), Image.Resampling.BILINEAR, reducing_gap=None))
+
+
 def resize(image, size: tuple[int, int]):
-    """A torch image (..., C, H, W) -> (..., C, size[1], size[0]) (bilinear, antialiased); uint8 stays uint8."""
+    """A torch image (..., C, H, W) -> (..., C, size[1], size[0]) (bilinear, antialiased); uint8 stays uint8.
+    Training's resize of float batches; inference uses :func:`resize_rgb`."""
     import torch.nn.functional as F
 
     if image.shape[-1] == size[0] and image.shape[-2] == size[1]:

@@ -12,9 +12,11 @@ image), run through the network with its mirrored-and-swapped twin (:meth:`Stere
 units at the window's size, averaged with the twin, shifted back to the whole image, and given its uncertainty
 (:mod:`stereocalib.inference.uncertainty`).
 
-Shipped form: a folder with ``model.safetensors`` (the network's state; parameters fp16, buffers fp32) and
-``model.json`` (format, the :class:`~stereocalib.models.config.ModelConfig`, target statistics, validation
-statistics, source); written by :func:`stereocalib.training.shipping.ship`.
+Shipped form: a folder with ``model.safetensors`` (the network's state; parameters fp16, buffers fp32), ``model.onnx``
+(the same network for ONNX Runtime, written from it by :meth:`Calibrator.export_onnx`) and ``model.json`` (format, the
+:class:`~stereocalib.models.config.ModelConfig`, target statistics, validation statistics, source); written by
+:func:`stereocalib.training.shipping.ship`. The network runs on ONNX Runtime or PyTorch
+(:mod:`stereocalib.inference.network`); everything else is numpy, so the core install needs no PyTorch.
 """
 
 from __future__ import annotations
@@ -32,19 +34,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from stereocalib._version import __version__
 from stereocalib.atomic import atomic_write_bytes
 from stereocalib.core.camera import StereoRig
-from stereocalib.core.images import as_rgb, check_pair, equalised_principal_points, resize
+from stereocalib.core.images import as_rgb, check_pair, equalised_principal_points, resize_rgb
 from stereocalib.core.params import GROUND_POSE, POINT, RIG_FIELDS
+from stereocalib.core.scale_free import to_scale_free
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibration import Calibration
 from stereocalib.inference.known import check_known, contradiction_warnings, implied_known, unit_warnings
-from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma, scale_free
-from stereocalib.models.config import ModelConfig, build, load_network
-from stereocalib.models.networks import inference_copy
+from stereocalib.inference.network import (
+    BACKENDS,
+    ONNX_FILE,
+    Network,
+    OnnxNetwork,
+    TorchNetwork,
+    require_torch,
+    torch_installed,
+)
+from stereocalib.inference.uncertainty import ValidationStats, fuse_frames, measure, real_sigma
+from stereocalib.models.config import ModelConfig
 
 #: Where the shipped model lives inside the package.
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "weights"
@@ -283,77 +293,109 @@ def sequence_refined(estimate: Calibration, pairs: Sequence, doffs: float = 0.0)
 class Calibrator:
     """A trained calibration network ready to calibrate stereo pairs of any size.
 
-    model: the network (eval mode); config: its :class:`ModelConfig`; stats: its validation error scale (None:
-    the training-label spread, see :mod:`stereocalib.inference.uncertainty`); source: where it came from; tta:
-    average with the mirrored-and-swapped pair (and measure their disagreement); info: checkpoint details.
+    network: what runs (:class:`~stereocalib.inference.network.Network`: ONNX Runtime or PyTorch); config: its
+    :class:`ModelConfig`; stats: its validation error scale (None: the training-label spread, see
+    :mod:`stereocalib.inference.uncertainty`); source: where it came from; tta: average with the
+    mirrored-and-swapped pair (and measure their disagreement); info: checkpoint details.
     """
 
     def __init__(
         self,
-        model: torch.nn.Module,
+        network: Network,
         config: ModelConfig,
         stats: ValidationStats | None = None,
         source: str = "",
         tta: bool = True,
         info: dict[str, Any] | None = None,
     ) -> None:
-        self.model = model.eval()
-        # What runs: an inference copy (models.networks.inference_copy); ``model`` keeps the trained state that
-        # ships. The copy is made here: changing ``model``'s weights afterwards does not reach it.
-        self.inference_model = inference_copy(self.model)
+        self.network = network
         self.config = config
         self.input_size = config.input_size
-        self.names = tuple(n for n in REPORTED if n in model.names)
-        codec = model.codec
+        self.names = tuple(n for n in REPORTED if n in network.names)
         self.stats = stats or ValidationStats(
-            {n: float(codec.std[codec.index(n)]) for n in self.names},
+            {n: float(network.std[network.index(n)]) for n in self.names},
             source="training-label spread (no validation statistics: an upper bound)",
         )
         self.source = source
-        self.device = torch.device("cpu")
         # The Average method ignores its images: a mirror pass would only move its constant answer (u0 -> the
         # image centre, ty, yaw, roll -> their mirror means), so it has none.
         self.tta = tta and config.arch != "average"
         self.info = dict(info or {})
 
+    @classmethod
+    def from_model(cls, model, config: ModelConfig, stats=None, source: str = "", tta: bool = True, info=None):
+        """A calibrator running the PyTorch network ``model`` (a ``CalibrationNet``) on the CPU."""
+        return cls(TorchNetwork(model, config.input_size), config, stats, source, tta, info)
+
+    @property
+    def backend(self) -> str:
+        """What runs the network: "onnx" (ONNX Runtime) or "torch"."""
+        return self.network.backend
+
+    @property
+    def device(self) -> str:
+        return self.network.device
+
+    @property
+    def model(self):
+        """The trained PyTorch network (what ships and exports); only with the torch backend."""
+        if not isinstance(self.network, TorchNetwork):
+            raise StereocalibError(
+                "this calibrator runs ONNX Runtime and holds no PyTorch network; load it with backend='torch'"
+            )
+        return self.network.model
+
     # --- loading -------------------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None, *, tta: bool = True, device: str = "cpu") -> Calibrator:
-        """The shipped model (``path`` None), a shipped-form folder (or its model.json) or a training checkpoint;
-        ``device``: where the network runs ("cpu", "cuda", "cuda:1", ...)."""
+    def load(
+        cls,
+        path: str | os.PathLike | None = None,
+        *,
+        tta: bool = True,
+        device: str = "cpu",
+        backend: str | None = None,
+    ) -> Calibrator:
+        """The shipped model (``path`` None), a shipped-form folder (or one of its files) or a training checkpoint.
+
+        ``device``: where the network runs ("cpu", "cuda", "cuda:1", ...; not "cpu" needs PyTorch). ``backend``:
+        "onnx" (ONNX Runtime, the shipped folder's model.onnx), "torch", or None: the fastest available, i.e.
+        ONNX Runtime on the CPU when the folder has model.onnx, else PyTorch (:data:`.network.BACKENDS`).
+        """
+        if backend not in (None, *BACKENDS):
+            raise StereocalibError(f"backend {backend!r}: choose one of {', '.join(BACKENDS)}")
         if path is None:
             if not (SHIPPED_DIR / META).is_file():
                 raise StereocalibError(NO_SHIPPED_MODEL)
             path = SHIPPED_DIR
         path = Path(path)
-        if (path / META).is_file() or path.suffix.lower() in (".json", ".safetensors"):
-            calibrator = cls._load_shipped(path if path.is_dir() else path.parent, tta)
-        else:
-            model, config, info = load_network(path)
-            calibrator = cls(model, config, None, str(path), tta, info)
-        return calibrator.to(device)
+        if (path / META).is_file() or path.suffix.lower() in (".json", ".safetensors", ".onnx"):
+            folder = path if path.is_dir() else path.parent
+            if backend is None:
+                usable = device == "cpu" and ((folder / ONNX_FILE).is_file() or not torch_installed())
+                backend = "onnx" if usable else "torch"
+            return cls._load_shipped(folder, tta, backend).to(device)
+        if backend == "onnx":
+            raise StereocalibError(f"{path}: a training checkpoint runs on PyTorch; use --backend torch")
+        require_torch(f"{path}: a training checkpoint")
+        from stereocalib.models.config import load_network
+
+        model, config, info = load_network(path)
+        return cls.from_model(model, config, None, str(path), tta, info).to(device)
 
     def to(self, device: str) -> Calibrator:
         """Run the network on ``device``; a device this machine lacks is a one-line error."""
-        try:
-            self.device = torch.device(device)
-            if self.device.type == "cuda" and not torch.cuda.is_available():
-                raise StereocalibError(f"device {device!r}: no CUDA GPU is visible here; use device='cpu'")
-            self.model.to(self.device)
-            self.inference_model.to(self.device)
-        except (RuntimeError, ValueError) as e:
-            raise StereocalibError(f"device {device!r}: {' '.join(str(e).split())}") from None
+        if isinstance(self.network, TorchNetwork):
+            self.network.to(device)
+        elif device != "cpu":
+            raise StereocalibError(f"device {device!r}: the onnx backend runs on the CPU; use backend='torch'")
         return self
 
     @classmethod
-    def _load_shipped(cls, folder: Path, tta: bool) -> Calibrator:
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
-        meta_path, weights_path = folder / META, folder / WEIGHTS
-        if not meta_path.is_file() or not weights_path.is_file():
+    def _load_shipped(cls, folder: Path, tta: bool, backend: str) -> Calibrator:
+        meta_path, weights_path = folder / META, folder / (ONNX_FILE if backend == "onnx" else WEIGHTS)
+        if not meta_path.is_file():
             raise StereocalibError(
-                f"{folder}: not a shipped model (needs {META} and {WEIGHTS}); "
+                f"{folder}: not a shipped model (no {META}); "
                 "pass a training checkpoint or a folder written by `stereocalib export --ship`"
             )
         try:
@@ -365,14 +407,28 @@ class Calibrator:
         if not isinstance(meta.get("model"), dict):
             raise StereocalibError(f"{meta_path}: no 'model' entry (the model config); re-export the model")
         config = ModelConfig.from_dict(meta["model"], f"{meta_path}: model")
+        stats = ValidationStats.from_dict(meta["uncertainty"]) if meta.get("uncertainty") else None
+        if backend == "onnx":
+            targets = meta.get("target_statistics")
+            if not isinstance(targets, dict) or not {"outputs", "mean", "std"} <= set(targets):
+                raise StereocalibError(f"{meta_path}: no 'target_statistics' (outputs, mean, std); re-export the model")
+            network = OnnxNetwork(weights_path, targets["outputs"], targets["mean"], targets["std"], config.input_size)
+            return cls(network, config, stats, str(folder), tta, meta.get("source"))
+        require_torch("the torch backend")
+        if not weights_path.is_file():
+            raise StereocalibError(f"{weights_path}: no such file; reinstall stereocalib or re-export the model")
+        from safetensors import SafetensorError
+        from safetensors.torch import load_file
+
+        from stereocalib.models.config import build
+
         model = build(config, pretrained=False)
         try:
             state = load_file(weights_path)
             model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
         except (SafetensorError, OSError, RuntimeError) as e:
             raise StereocalibError(f"{weights_path}: weights do not load into the config's network ({e})") from None
-        stats = ValidationStats.from_dict(meta["uncertainty"]) if meta.get("uncertainty") else None
-        return cls(model, config, stats, str(folder), tta, meta.get("source"))
+        return cls.from_model(model, config, stats, str(folder), tta, meta.get("source"))
 
     # --- the estimator -------------------------------------------------------------------------------------
     def crop_box(self, size: tuple[int, int]) -> tuple[int, int, int, int]:
@@ -389,25 +445,21 @@ class Calibrator:
         w, h = min(w, W), min(h, H)
         return (W - w) // 2, (H - h) // 2, w, h
 
-    def network_input(self, rgb: np.ndarray) -> torch.Tensor:
-        """(h, w, 3) uint8 RGB (an already cropped window) -> (3, h', w') float in [0, 1] at the input size.
+    def network_input(self, rgb: np.ndarray) -> np.ndarray:
+        """(h, w, 3) uint8 RGB (an already cropped window) -> (3, h', w') float32 in [0, 1] at the input size.
 
-        The resize runs on the 8-bit image: tens of times faster on the CPU than on floats, and within 1/255 of
-        the float resize the network was trained with.
+        The resize runs on the 8-bit image (:func:`stereocalib.core.images.resize_rgb`): tens of times faster on
+        the CPU than on floats, and within 1/255 of the float resize the network was trained with.
         """
-        image = torch.from_numpy(np.require(rgb, requirements=["C", "W"])).permute(2, 0, 1)
-        return resize(image, self.input_size).float().div(255.0).contiguous()
+        return resize_rgb(rgb, self.input_size).transpose(2, 0, 1).astype(np.float32) / np.float32(255.0)
 
-    @torch.no_grad()
-    def _decode(self, left: torch.Tensor, right: torch.Tensor, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    def _decode(self, left: np.ndarray, right: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
         """Network-size inputs (B, 3, h, w) of windows ``size`` (w, h) px -> estimates and mirror parts (B, k) in
         real units at that size, in :attr:`names` order."""
         B = left.shape[0]
         if self.tta:
-            left, right = torch.cat([left, right.flip(-1)]), torch.cat([right, left.flip(-1)])
-        z = self.inference_model(left.to(self.device), right.to(self.device)).cpu()
-        at_net = torch.tensor([self.input_size], dtype=z.dtype).expand(len(z), 2)
-        real = self.model.codec.decode(z, at_net).double().numpy()
+            left, right = np.concatenate([left, right[..., ::-1]]), np.concatenate([right, left[..., ::-1]])
+        real = self.network.decode(self.network(left, right))
         values, mirror = np.empty((B, len(self.names))), np.zeros((B, len(self.names)))
         for b in range(B):
             plain = self._at_size(real[b], size)
@@ -422,7 +474,7 @@ class Calibrator:
 
     def _at_size(self, values: np.ndarray, size: tuple[int, int]) -> dict[str, float]:
         """Decoded outputs at the network's input size -> the reported parameters at window ``size`` (w, h)."""
-        named = dict(zip(self.model.names, (float(v) for v in values)))
+        named = dict(zip(self.network.names, (float(v) for v in values)))
         out = StereoRig.from_dict(named).resized(self.input_size, size).to_dict()
         if "disparity" in named:
             out["disparity"] = named["disparity"] * size[0] / self.input_size[0]
@@ -481,8 +533,8 @@ class Calibrator:
             x0, y0, w, h = crop = self.crop_box(size)
             for start in range(0, len(indices), batch_size):
                 chunk = indices[start : start + batch_size]
-                left = torch.stack([self.network_input(images[i][0][y0 : y0 + h, x0 : x0 + w]) for i in chunk])
-                right = torch.stack([self.network_input(images[i][1][y0 : y0 + h, x0 : x0 + w]) for i in chunk])
+                left = np.stack([self.network_input(images[i][0][y0 : y0 + h, x0 : x0 + w]) for i in chunk])
+                right = np.stack([self.network_input(images[i][1][y0 : y0 + h, x0 : x0 + w]) for i in chunk])
                 values, mirror = self._decode(left, right, (w, h))
                 for j, i in enumerate(chunk):
                     results[i] = self._calibration(values[j], mirror[j], size, crop)
@@ -686,12 +738,9 @@ class Calibrator:
             nonlocal first
             results = self.predict_batch([(a, b) for a, b, _, _ in batch])
             for (_, _, truth, episode), result in zip(batch, results):
-                size = np.array([result.image_size], dtype=np.float64)
+                size = np.array(result.image_size, dtype=np.float64)
                 value = result.values()
-                row = [
-                    float(scale_free(n, np.array([value[n]]), size)[0] - scale_free(n, np.array([truth[n]]), size)[0])
-                    for n in self.names
-                ]
+                row = [float(to_scale_free(n, value[n], size) - to_scale_free(n, truth[n], size)) for n in self.names]
                 errors.append(row)
                 mirrors.append([result.diagnostics["uncertainty_parts"]["mirror"][n] for n in self.names])
                 absolute.append([abs(value[n] - truth[n]) for n in self.names])
@@ -718,10 +767,16 @@ class Calibrator:
     def export_onnx(self, path: str | os.PathLike, opset: int = 17) -> dict[str, Any]:
         """Write the network as ONNX (inputs ``left``, ``right`` at the input size -> raw output ``z``), atomically.
 
-        The batch axis is dynamic. The file's metadata key ``stereocalib`` holds JSON: input size, inputs,
-        output names, target mean/std and :data:`DECODING`. Returns that dict.
+        The trained network is exported as it is (BatchNorm unfolded, :func:`compact_initialisers`), so every
+        weight the shipped fp16 file holds is stored as the same fp16 number and cast to float32 when ONNX Runtime
+        loads it: the file is about as large as model.safetensors. The batch axis is dynamic. The metadata key
+        ``stereocalib`` holds JSON: input size, inputs, output names, target mean/std, :data:`DECODING` and, for a
+        shipped folder, the sha256 of the model.safetensors it was written from. Returns that dict.
         """
+        import hashlib
+
         import onnx
+        import torch
 
         w, h = self.input_size
         example = torch.rand(2, 1, 3, h, w, generator=torch.Generator().manual_seed(0))
@@ -730,7 +785,7 @@ class Calibrator:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notes
             torch.onnx.export(
-                self.model,
+                self.model.eval(),
                 (example[0], example[1]),
                 buffer,
                 input_names=["left", "right"],
@@ -738,19 +793,43 @@ class Calibrator:
                 dynamic_axes=axes,
                 opset_version=opset,
                 dynamo=False,
+                training=torch.onnx.TrainingMode.PRESERVE,  # eval mode, but no BatchNorm folded into new weights
             )
-        proto = onnx.load_from_string(buffer.getvalue())
-        codec = self.model.codec
+        proto = compact_initialisers(onnx.load_from_string(buffer.getvalue()))
+        weights = Path(self.source) / WEIGHTS
         info = {
             "input_size": [w, h],
             "inputs": INPUTS,
-            "outputs": list(codec.names),
-            "mean": codec.mean.tolist(),
-            "std": codec.std.tolist(),
+            "outputs": list(self.network.names),
+            "mean": self.network.mean.tolist(),
+            "std": self.network.std.tolist(),
             "decoding": DECODING,
-            "source": self.source,
+            "source": Path(self.source).name,  # no absolute path: the file is the same in every checkout
+            "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest() if weights.is_file() else None,
             "stereocalib": __version__,
         }
         onnx.helper.set_model_props(proto, {"stereocalib": json.dumps(info)})
         atomic_write_bytes(path, proto.SerializeToString())
         return info
+
+
+def compact_initialisers(proto):
+    """An ONNX model with every float32 initialiser that float16 holds exactly (the shipped fp16 parameters) stored
+    as float16 and cast back by a ``Cast`` node: lossless, half the bytes. ONNX Runtime folds the casts at load."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    graph = proto.graph
+    kept, casts = [], []
+    for init in graph.initializer:
+        a = numpy_helper.to_array(init)
+        if a.dtype == np.float32 and a.size > 1 and np.array_equal(a.astype(np.float16).astype(np.float32), a):
+            half = numpy_helper.from_array(a.astype(np.float16), f"{init.name}.fp16")
+            kept.append(half)
+            casts.append(helper.make_node("Cast", [half.name], [init.name], to=TensorProto.FLOAT))
+        else:
+            kept.append(init)
+    nodes = casts + list(graph.node)
+    del graph.initializer[:], graph.node[:]
+    graph.initializer.extend(kept)
+    graph.node.extend(nodes)
+    return proto

@@ -230,24 +230,19 @@ def scene_checked(left: np.ndarray, right: np.ndarray, calibration):
 
 def estimate_warnings(calibrator, calibration) -> list[str]:
     """Warnings about a network estimate: out of its training range, or unstable under the mirror pass."""
-    import torch
+    from stereocalib.core.scale_free import to_scale_free
 
-    from stereocalib.models.targets import to_scale_free
-
-    codec = calibrator.model.codec
-    size = torch.tensor([list(calibration.image_size)], dtype=torch.float64)
+    network = calibrator.network
     crop = calibration.diagnostics.get("crop")
-    if crop:
-        size = torch.tensor([[crop[2], crop[3]]], dtype=torch.float64)
+    size = np.array(crop[2:4] if crop else calibration.image_size, dtype=np.float64)
     source = calibration.diagnostics.get("source", {})
     values = calibration.values()
     out: list[str] = []
     for name in ("fx", "fy", "baseline", "tz", "pitch"):
-        if name not in codec.names or source.get(name) != "network" or not math.isfinite(values[name]):
+        if name not in network.names or source.get(name) != "network" or not math.isfinite(values[name]):
             continue
-        i = codec.index(name)
-        q = float(to_scale_free(name, torch.tensor([values[name]], dtype=torch.float64), size)[0])
-        z = (q - float(codec.mean[i])) / max(float(codec.std[i]), 1e-12)
+        i = network.index(name)
+        z = (float(to_scale_free(name, values[name], size)) - network.mean[i]) / max(network.std[i], 1e-12)
         if abs(z) > OUT_OF_RANGE_STD:
             out.append(
                 f"the network's {name} lies {abs(z):.1f} standard deviations from its training labels' mean: out of "

@@ -39,10 +39,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import torch
 
 from stereocalib.core.fusion import fuse_many
-from stereocalib.models.targets import from_scale_free, to_scale_free
+from stereocalib.core.scale_free import from_scale_free, to_scale_free
 
 #: Standard deviation of a Gaussian per unit of its mean absolute error.
 GAUSSIAN_SIGMA_PER_MAE = math.sqrt(math.pi / 2.0)
@@ -98,19 +97,11 @@ class ValidationStats:
         )
 
 
-def scale_free(name: str, value: np.ndarray, size: np.ndarray) -> np.ndarray:
-    """Real-unit values (N,) of output ``name`` at image sizes (N, 2) -> the network's scale-free quantity."""
-    return to_scale_free(
-        name, torch.as_tensor(value, dtype=torch.float64), torch.as_tensor(size, dtype=torch.float64)
-    ).numpy()
-
-
 def real_sigma(name: str, sigma: float, value: float, size: tuple[int, int]) -> float:
     """A scale-free sigma of output ``name`` as a real-unit sigma at ``value`` for an image of ``size`` (W, H)."""
-    s = torch.tensor([size], dtype=torch.float64)
-    q = to_scale_free(name, torch.tensor([value], dtype=torch.float64), s)
-    up, down = from_scale_free(name, q + sigma, s), from_scale_free(name, q - sigma, s)
-    return float((up - down).abs()[0]) / 2.0
+    s = np.asarray(size, dtype=np.float64)
+    q = to_scale_free(name, float(value), s)
+    return float(abs(from_scale_free(name, q + sigma, s) - from_scale_free(name, q - sigma, s))) / 2.0
 
 
 def measure(errors: np.ndarray, episodes: Sequence[Any], names: Sequence[str]) -> tuple[dict, dict]:

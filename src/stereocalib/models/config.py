@@ -20,16 +20,33 @@ from stereocalib.errors import StereocalibError
 #: 11 rig parameters alone, without the reference pixel's disparity and 3D point (which the image cannot show: the
 #: pixel is drawn at random), for the baseline loss (the CPL compares 3D points, so it needs them).
 OUTPUT_SETS: dict[str, tuple[str, ...]] = {"all": OUTPUTS, "paper": PAPER_PARAMS + POINT, "rig": RIG_FIELDS}
+#: What a config may name, here without PyTorch so that a shipped model.json validates in the core install
+#: (``models.networks``, ``models.losses`` and ``models.backbones`` build them; a test keeps the lists equal).
+ARCHS = ("mn", "sn", "single", "average")
+#: Output layers: ``mlp`` = one Dense 120-84-1 head per output (the paper's); ``linear`` = one dense layer to all
+#: outputs (HomographyNet's regression layer, for Deep-Homo).
+HEADS = ("mlp", "linear")
+LOSSES = ("baseline", "cpl-u", "cpl-a")
+BACKBONE_NAMES = (
+    "small",
+    "mobilenet_v3_small",
+    "mobilenet_v3_large",
+    "resnet18",
+    "resnet34",
+    "efficientnet_lite0",
+    "inception_v3",
+    "homographynet",
+)
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """A calibration network: arch ``mn`` | ``sn`` | ``single`` | ``average``; backbone (a name of
-    :data:`stereocalib.models.backbones.BACKBONES`); shared (MN with one backbone for both images); head ``mlp`` |
-    ``linear``; loss ``baseline`` | ``cpl-u`` | ``cpl-a`` (CPL-A holds learned weights); outputs ``all`` |
-    ``paper``; min_disparity (px guard of the CPL layers); input_size (W, H) px the images are resized to;
-    pretrained: start from ImageNet weights when built for training; probes: outputs whose heads read the features
-    through a stop-gradient (still trained and predicted, but their errors do not shape the backbone)."""
+    """A calibration network: arch ``mn`` | ``sn`` | ``single`` | ``average``; backbone (one of
+    :data:`BACKBONE_NAMES`); shared (MN with one backbone for both images); head ``mlp`` | ``linear``; loss
+    ``baseline`` | ``cpl-u`` | ``cpl-a`` (CPL-A holds learned weights); outputs ``all`` | ``paper``; min_disparity
+    (px guard of the CPL layers); input_size (W, H) px the images are resized to; pretrained: start from ImageNet
+    weights when built for training; probes: outputs whose heads read the features through a stop-gradient
+    (still trained and predicted, but their errors do not shape the backbone)."""
 
     arch: str = "mn"
     backbone: str = "small"
@@ -43,13 +60,9 @@ class ModelConfig:
     probes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        from stereocalib.models.backbones import BACKBONES
-        from stereocalib.models.losses import LOSSES
-        from stereocalib.models.networks import ARCHS, HEADS
-
         object.__setattr__(self, "input_size", tuple(int(v) for v in self.input_size))
         object.__setattr__(self, "probes", tuple(str(v) for v in self.probes))
-        choices = {"arch": ARCHS, "head": HEADS, "backbone": tuple(BACKBONES), "loss": LOSSES,
+        choices = {"arch": ARCHS, "head": HEADS, "backbone": BACKBONE_NAMES, "loss": LOSSES,
                    "outputs": tuple(OUTPUT_SETS)}  # fmt: skip
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

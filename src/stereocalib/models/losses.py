@@ -36,12 +36,12 @@ from torch import Tensor, nn
 
 from stereocalib.core.geometry import pixel_to_vehicle
 from stereocalib.core.params import ALL_PARAMS, OUTPUTS, POINT
+from stereocalib.models.config import LOSSES
 
 #: Inputs of the camera model, in the order the CPL layers take them (OUTPUTS order).
 CAMERA_PARAMS: tuple[str, ...] = ALL_PARAMS
 #: Camera-model inputs that may be unknown in a label and then count as 0 (the paper's model has neither).
 ZERO_IF_UNKNOWN = ("yaw", "roll")
-LOSSES = ("baseline", "cpl-u", "cpl-a")
 
 
 def masked_mean(x: Tensor, mask: Tensor, dim=None) -> Tensor:

@@ -19,13 +19,11 @@ from torch import Tensor, nn
 
 from stereocalib.core.params import OUTPUTS, POINT
 from stereocalib.models.backbones import build_backbone, fold_batchnorm
+from stereocalib.models.config import ARCHS, HEADS
 from stereocalib.models.losses import CalibrationLoss
 from stereocalib.models.targets import TargetCodec
 
-ARCHS = ("mn", "sn", "single", "average")
-#: Output layers: ``mlp`` = one Dense 120-84-1 head per output (the paper's); ``linear`` = one dense layer to all
-#: outputs (HomographyNet's regression layer, for Deep-Homo).
-HEADS = ("mlp", "linear")
+__all__ = ["ARCHS", "HEADS", "CalibrationNet", "inference_copy"]
 #: Smallest per-axis normaliser of the CPL's 3D errors, metres.
 MIN_POINT_SCALE = 0.1
 

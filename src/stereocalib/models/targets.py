@@ -29,37 +29,13 @@ import torch
 from torch import Tensor, nn
 
 from stereocalib.core.params import OUTPUTS
+from stereocalib.core.scale_free import CENTRE_RATIO, LOG_RATIO, decode, from_scale_free, to_scale_free
 
-#: Outputs mapped through log(value / image side): name -> image axis (0 = width, 1 = height).
-_LOG_RATIO = {"fx": 0, "fy": 1, "disparity": 0}
-#: Outputs mapped through (value + 0.5) / image side.
-_CENTRE_RATIO = {"u0": 0, "v0": 1}
+__all__ = ["TargetCodec", "from_scale_free", "to_scale_free"]
+
 #: A label whose training-set standard deviation is below this is constant (e.g. yaw = roll = 0 in the cvgl
 #: preset): it is standardised with std 1 instead, so a tiny prediction error is not blown up into a huge loss.
 MIN_STD = 1e-6
-#: Bound on log(value / side) when decoding (exp(30) ~ 1e13: finite in float32, never zero).
-LOG_LIMIT = 30.0
-
-
-def to_scale_free(name: str, value: Tensor, size: Tensor) -> Tensor:
-    """Real units -> the network quantity of the table above; ``size`` (..., 2) = (W, H) in px."""
-    if name in _LOG_RATIO:
-        side = size[..., _LOG_RATIO[name]]
-        ratio = value / side
-        return torch.where(ratio > 0, torch.log(ratio.clamp(min=1e-30)), torch.full_like(ratio, float("nan")))
-    if name in _CENTRE_RATIO:
-        return (value + 0.5) / size[..., _CENTRE_RATIO[name]]
-    return value
-
-
-def from_scale_free(name: str, value: Tensor, size: Tensor) -> Tensor:
-    """Inverse of :func:`to_scale_free` (differentiable)."""
-    if name in _LOG_RATIO:
-        # Clamped so a wild early prediction decodes to a finite, non-zero focal length or disparity.
-        return torch.exp(value.clamp(-LOG_LIMIT, LOG_LIMIT)) * size[..., _LOG_RATIO[name]]
-    if name in _CENTRE_RATIO:
-        return value * size[..., _CENTRE_RATIO[name]] - 0.5
-    return value
 
 
 class TargetCodec(nn.Module):
@@ -110,12 +86,12 @@ class TargetCodec(nn.Module):
         q = []
         for n, c in zip(self.names, self.columns):
             value = targets[:, c]
-            if n in _LOG_RATIO:
-                value = value / sizes[:, _LOG_RATIO[n]]
-            elif n in _CENTRE_RATIO:
-                value = (value + 0.5) / sizes[:, _CENTRE_RATIO[n]]
+            if n in LOG_RATIO:
+                value = value / sizes[:, LOG_RATIO[n]]
+            elif n in CENTRE_RATIO:
+                value = (value + 0.5) / sizes[:, CENTRE_RATIO[n]]
             mean = value[torch.isfinite(value)].mean() if torch.isfinite(value).any() else torch.tensor(0.0)
-            q.append(torch.log(mean.clamp(min=1e-30)) if n in _LOG_RATIO else mean)
+            q.append(torch.log(mean.clamp(min=1e-30)) if n in LOG_RATIO else mean)
         return ((torch.stack(q) - self.mean.double()) / self.std.double()).float()
 
     def encode(self, target: Tensor, size: Tensor) -> Tensor:
@@ -124,9 +100,7 @@ class TargetCodec(nn.Module):
 
     def decode(self, z: Tensor, size: Tensor) -> Tensor:
         """Standardised network outputs (B, n) -> real units (B, n) (px, m, rad) at image size (B, 2)."""
-        q = z * self.std.to(z.dtype) + self.mean.to(z.dtype)
-        size = size.to(z.dtype)
-        return torch.stack([from_scale_free(n, q[:, i], size) for i, n in enumerate(self.names)], -1)
+        return decode(self.names, z, self.mean.to(z.dtype), self.std.to(z.dtype), size.to(z.dtype))
 
     def extra_repr(self) -> str:
         return f"names={self.names}"

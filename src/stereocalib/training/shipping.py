@@ -1,8 +1,10 @@
 """Shipping a trained model: a training checkpoint -> the folder :meth:`Calibrator.load` reads by default.
 
-The folder holds ``model.safetensors`` (the network's state; parameters fp16 by default, buffers fp32) and
+The folder holds ``model.safetensors`` (the network's state; parameters fp16 by default, buffers fp32),
 ``model.json`` (format, the :class:`~stereocalib.models.config.ModelConfig`, target statistics, and the error
-scale measured through :meth:`Calibrator.measure` on the validation split of the data the model was trained on).
+scale measured through :meth:`Calibrator.measure` on the validation split of the data the model was trained on)
+and ``model.onnx``, the same network for ONNX Runtime (:meth:`Calibrator.export_onnx`), written from the shipped
+state after model.json; without it the folder still loads, on PyTorch.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from stereocalib.atomic import atomic_write_bytes, atomic_write_text
 from stereocalib.datasets.sample import as_uint8, truth
 from stereocalib.errors import StereocalibError
 from stereocalib.inference.calibrator import DECODING, META, SHIPPED_DIR, SHIPPED_FORMAT, WEIGHTS, Calibrator
+from stereocalib.inference.network import ONNX_FILE
 
 
 def validation_samples(data: str | os.PathLike) -> Iterator[tuple[Any, Any, dict[str, float], Any]]:
@@ -101,10 +104,11 @@ def ship(
     atomic_write_bytes(out / WEIGHTS, blob)
     atomic_write_text(out / META, json.dumps(meta, indent=2, default=str) + "\n")  # last: marks the folder done
 
-    shipped = Calibrator.load(out)
+    shipped = Calibrator.load(out, backend="torch")
+    shipped.export_onnx(out / ONNX_FILE)
     left, right, _, _ = next(validation_samples(data))
     x0, y0, w, h = calibrator.crop_box((left.shape[1], left.shape[0]))
-    inputs = [calibrator.network_input(x[y0 : y0 + h, x0 : x0 + w])[None] for x in (left, right)]
+    inputs = [torch.from_numpy(calibrator.network_input(x[y0 : y0 + h, x0 : x0 + w])[None]) for x in (left, right)]
     with torch.no_grad():
         change = float((shipped.model(*inputs) - model(*inputs)).abs().max())
     return {"out_dir": str(out), "bytes": len(blob), "validation": stats.to_dict(), "max_abs_z_change": change}
