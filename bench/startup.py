@@ -27,10 +27,10 @@ from stereocalib.atomic import atomic_write_text
 OUT = Path(__file__).resolve().parent / "results" / "startup"
 
 
-def wall(cmd: list[str]) -> float:
-    """Seconds one run of ``cmd`` takes (it must succeed)."""
+def wall(cmd: list[str], env: dict[str, str] | None = None) -> float:
+    """Seconds one run of ``cmd`` takes (it must succeed); ``env``: its environment (default this one's)."""
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     return time.perf_counter() - t0
 
 

@@ -127,5 +127,5 @@ def test_the_network_input_resize_is_the_trained_resize_on_8_bit_images():
         got = resize_rgb(image, size).astype(int)
         assert got.shape == want.shape and np.abs(got - want).max() <= 1  # rounding: one grey level at most
     example = read_rgb(example_files()["left"])  # 448x224 -> 128x64, as the shipped model sees it: equal
-    want = resize(torch.from_numpy(example).permute(2, 0, 1), (128, 64)).permute(1, 2, 0).numpy()
+    want = resize(torch.from_numpy(example.copy()).permute(2, 0, 1), (128, 64)).permute(1, 2, 0).numpy()
     assert np.array_equal(resize_rgb(example, (128, 64)), want)

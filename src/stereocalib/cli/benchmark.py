@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 from stereocalib.benchmark.protocols import PAPER_METHODS, PROTOCOLS, SIZES
-from stereocalib.benchmark.runner import GEOMETRY_METHODS, SHIPPED, BenchmarkRunner
 from stereocalib.errors import StereocalibError
 
 
@@ -50,6 +49,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from stereocalib.benchmark.runner import GEOMETRY_METHODS, SHIPPED, BenchmarkRunner  # not at --help
     from stereocalib.benchmark.tables import write_tables
 
     size = SIZES["quick" if args.quick else "full"]

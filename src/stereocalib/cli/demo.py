@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import sys
 
-from stereocalib.assets import example_files
 from stereocalib.cli import add_backend
 from stereocalib.core.params import ANGLES, RIG_FIELDS, UNITS
 
@@ -24,6 +23,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from stereocalib.assets import example_files
     from stereocalib.inference.calibrator import Calibrator
 
     files = example_files()

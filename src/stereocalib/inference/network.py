@@ -27,6 +27,9 @@ BACKENDS = ("onnx", "torch")
 ONNX_FILE = "model.onnx"
 #: Oldest ONNX Runtime that runs the shipped file (opset 17, float16 initialisers cast at load).
 MIN_ONNXRUNTIME = (1, 16)
+#: ONNX Runtime threads per session: one pair (and its mirror) is a small batch, and on this project's 2-core machine
+#: one thread starts a session about 0.1 s sooner and runs a pair as fast as two (bench/install_light.py).
+ONNX_THREADS = 1
 INSTALL_TORCH = "pip install 'stereocalib[torch]'"
 INSTALL_ONNXRUNTIME = f"pip install 'onnxruntime>={MIN_ONNXRUNTIME[0]}.{MIN_ONNXRUNTIME[1]}'"
 
@@ -79,16 +82,17 @@ class OnnxNetwork(Network):
     def __init__(self, path: str | os.PathLike, names, mean, std, input_size) -> None:
         super().__init__(names, mean, std, input_size)
         self.path = Path(path)
-        self.session = _onnx_session(self.path)
+        self.session = onnx_session(self.path)
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         feed = {"left": np.ascontiguousarray(left, np.float32), "right": np.ascontiguousarray(right, np.float32)}
         return self.session.run(["z"], feed)[0]
 
 
-def _onnx_session(path: Path):
-    """An ONNX Runtime CPU session of ``path``; a missing runtime, an old one, a missing or unreadable file: one
-    line naming the fix."""
+def onnx_session(path: Path, threads: int = ONNX_THREADS, prepack: bool = False):
+    """An ONNX Runtime CPU session of ``path`` on ``threads`` threads (``prepack``: ONNX Runtime's Gemm weight
+    prepacking, off by default); a missing runtime, an old one, a missing or unreadable file: one line naming the
+    fix."""
     try:
         import onnxruntime as ort
     except ImportError:
@@ -105,6 +109,9 @@ def _onnx_session(path: Path):
         )
     options = ort.SessionOptions()
     options.log_severity_level = 3  # errors only: no notes on stderr
+    options.intra_op_num_threads = threads
+    if not prepack:  # the session starts about 20 ms sooner and a pair runs as fast (bench/install_light.py)
+        options.add_session_config_entry("session.disable_prepacking", "1")
     try:
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as e:  # ONNX Runtime raises its own exception types for every kind of bad file
