@@ -41,7 +41,7 @@ def _features(calibrator: Calibrator, pairs) -> tuple[np.ndarray, list[np.ndarra
             x0, y0, w, h = calibrator.crop_box((left.shape[1], left.shape[0]))
             lefts.append(calibrator.network_input(left[y0 : y0 + h, x0 : x0 + w]))
             rights.append(calibrator.network_input(right[y0 : y0 + h, x0 : x0 + w]))
-        L, R = torch.stack(lefts), torch.stack(rights)
+        L, R = torch.from_numpy(np.stack(lefts)), torch.from_numpy(np.stack(rights))
         feats.append(calibrator.model.features(L, R).float().numpy())
         thumbs += [(im.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8) for im in L]
     return np.concatenate(feats), thumbs
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     ensure_data("driving")
     t0 = time.time()
-    calibrator = Calibrator.load(args.model)
+    calibrator = Calibrator.load(args.model, backend="torch")  # the features are the PyTorch network's
     train, test = _pool(calibrator, "train"), _pool(calibrator, "test")
     mean, std = train["features"].mean(0), train["features"].std(0) + 1e-6
 

@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     parser.add_argument("--right", type=Path, help="right image")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    calibrator = Calibrator.load(args.model)
+    calibrator = Calibrator.load(args.model, backend="torch")  # PyTorch's latency (bench/install_light.py: vs ONNX)
     with tempfile.TemporaryDirectory() as tmp:
         if args.left is None or args.right is None:
             from skimage.data import stereo_motorcycle
@@ -56,9 +56,9 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
                 Image.fromarray(image).save(path)
         left, right = read_pair(args.left, args.right)
         loading = timed(lambda: read_pair(args.left, args.right), args.repeats)
-    l_net, r_net = calibrator.network_input(left)[None], calibrator.network_input(right)[None]
+    l_net, r_net = (torch.from_numpy(calibrator.network_input(x)[None]) for x in (left, right))
     pair_and_mirror = (torch.cat([l_net, r_net.flip(-1)]), torch.cat([r_net, l_net.flip(-1)]))
-    model = calibrator.inference_model  # what predict runs (BatchNorm folded, heads stacked)
+    model = calibrator.network.inference_model  # what predict runs (BatchNorm folded, heads stacked)
     with torch.no_grad():
         rows = {
             "read_pair (2 PNG decodes)": loading,
