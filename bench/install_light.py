@@ -8,8 +8,8 @@
    with ``--backend torch`` in the interpreter running this script (the full dev install).
 3. The network alone, per pair (the pair and its mirror: a batch of 2 at the input size), in this process: ONNX
    Runtime as shipped (:data:`stereocalib.inference.network.ONNX_THREADS` threads) and with 2 threads, PyTorch with
-   its default threads and with 1; ``--pairs`` timed runs each after 5 warm-up runs, interleaved; medians. Also each
-   ONNX Runtime session's start time.
+   its default threads and with 1; ``--pairs`` timed runs each after 5 warm-up runs, interleaved; medians. Also the
+   ONNX Runtime sessions' start times (:data:`STARTS` each, interleaved; medians).
 
 Writes ``bench/results/install_light/results.json`` and ``results.md`` (atomically) unless ``--no-write``. Run with
 the dev venv's python and this checkout on PYTHONPATH (it needs torch for the comparison); the load average says
@@ -40,6 +40,8 @@ from stereocalib.atomic import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results" / "install_light"
+#: Session starts timed per ONNX Runtime variant (interleaved; the median is reported).
+STARTS = 9
 #: The issue's goals.
 GOALS = {"core_site_packages_mb": 400.0, "predict_s": 0.6, "help_s": 0.1}
 
@@ -124,13 +126,16 @@ def network_latency(pairs: int) -> dict:
     a, b = (onnx_cal.network_input(x[y0 : y0 + h, x0 : x0 + w]) for x in (left, right))
     batch = (np.stack([a, b[..., ::-1]]), np.stack([b, a[..., ::-1]]))  # the pair and its mirror, as predict runs
 
-    sessions, start_ms = {}, {}
+    sessions = {}
     variants = {f"onnxruntime_{ONNX_THREADS}_thread": (ONNX_THREADS, False), "onnxruntime_2_thread": (2, False),
                 f"onnxruntime_{ONNX_THREADS}_thread_prepacked": (ONNX_THREADS, True)}  # fmt: skip
-    for name, (threads, prepack) in variants.items():
-        t0 = time.perf_counter()
-        sessions[name] = onnx_session(SHIPPED_DIR / ONNX_FILE, threads, prepack)
-        start_ms[name] = 1e3 * (time.perf_counter() - t0)
+    starts: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(STARTS):
+        for name, (threads, prepack) in variants.items():
+            t0 = time.perf_counter()
+            sessions[name] = onnx_session(SHIPPED_DIR / ONNX_FILE, threads, prepack)
+            starts[name].append(1e3 * (time.perf_counter() - t0))
+    start_ms = {name: statistics.median(t) for name, t in starts.items()}
     default_threads = torch.get_num_threads()
     feed = {"left": batch[0], "right": batch[1]}
 
@@ -211,7 +216,10 @@ def main(argv: list[str] | None = None) -> dict:
         f"| `predict --backend torch` (dev venv), median of {args.repeats} | {median['predict_torch_dev_venv']:.3f} s "
         f"| {cpu['predict_torch_dev_venv']:.3f} s | |",
         *(f"| network per pair (median of {args.pairs}), {name} | {v:.1f} ms | | |" for name, v in ms.items()),
-        *(f"| session start, {name} | {v:.0f} ms | | |" for name, v in latency["session_start_ms"].items()),
+        *(
+            f"| session start (median of {STARTS}), {name} | {v:.0f} ms | | |"
+            for name, v in latency["session_start_ms"].items()
+        ),
         f"| max \\|z_onnx - z_torch\\| | {latency['max_abs_z_difference']:.1e} | | <= 1e-4 |",
         "",
         "Largest packages of the core install (MB): "

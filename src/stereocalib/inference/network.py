@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,15 +21,15 @@ import numpy as np
 from stereocalib.core.scale_free import decode
 from stereocalib.errors import StereocalibError
 
-#: Backends, in the order ``backend=None`` tries them: ONNX Runtime first, since it runs the shipped network
-#: 2.5x faster than PyTorch on this project's CPU (bench/install_light.py, bench/results/install_light/).
+#: Backends, in the order ``backend=None`` tries them: ONNX Runtime first, since it runs the shipped network about
+#: 3x faster than PyTorch on this project's CPU (bench/install_light.py, bench/results/install_light/).
 BACKENDS = ("onnx", "torch")
 #: The shipped network as ONNX, beside model.json and model.safetensors.
 ONNX_FILE = "model.onnx"
 #: Oldest ONNX Runtime that runs the shipped file (opset 17, float16 initialisers cast at load).
 MIN_ONNXRUNTIME = (1, 16)
 #: ONNX Runtime threads per session: one pair (and its mirror) is a small batch, and on this project's 2-core machine
-#: one thread starts a session about 0.1 s sooner and runs a pair as fast as two (bench/install_light.py).
+#: one thread starts a session sooner and runs a pair faster than two (bench/install_light.py).
 ONNX_THREADS = 1
 INSTALL_TORCH = "pip install 'stereocalib[torch]'"
 INSTALL_ONNXRUNTIME = f"pip install 'onnxruntime>={MIN_ONNXRUNTIME[0]}.{MIN_ONNXRUNTIME[1]}'"
@@ -48,9 +49,9 @@ def require_torch(what: str) -> None:
         raise StereocalibError(f"{what} needs PyTorch, which is not installed here: {INSTALL_TORCH}")
 
 
-class Network:
+class Network(ABC):
     """Standardised outputs ``names`` (n) with the training labels' ``mean`` and ``std`` (n,) of a network with
-    input size ``input_size`` (w, h) px. Subclasses implement :meth:`__call__`."""
+    input size ``input_size`` (w, h) px; the backends implement :meth:`__call__`."""
 
     backend = ""
 
@@ -61,9 +62,9 @@ class Network:
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.device = "cpu"
 
+    @abstractmethod
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """(B, 3, h, w) float32 pairs -> standardised outputs z (B, n) float32."""
-        raise NotImplementedError
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -110,7 +111,7 @@ def onnx_session(path: Path, threads: int = ONNX_THREADS, prepack: bool = False)
     options = ort.SessionOptions()
     options.log_severity_level = 3  # errors only: no notes on stderr
     options.intra_op_num_threads = threads
-    if not prepack:  # the session starts about 20 ms sooner and a pair runs as fast (bench/install_light.py)
+    if not prepack:  # starts no slower, a pair runs no slower (bench/install_light.py: 9.9 against 11.8 ms)
         options.add_session_config_entry("session.disable_prepacking", "1")
     try:
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
