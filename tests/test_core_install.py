@@ -121,6 +121,25 @@ def test_missing_pieces_are_one_line_naming_what_to_install(tmp_path):
     _one_line_error(r, "ONNX Runtime is not installed", "pip install 'onnxruntime>=1.16'")
 
 
+def test_commands_beyond_the_core_name_their_extra(tmp_path):
+    r = run_blocked(NO_TORCH, [["export", "--onnx", str(tmp_path / "m.onnx")]])
+    _one_line_error(r, "stereocalib export: error: needs onnx", "pip install 'stereocalib[onnx]'")
+    r = run_blocked(NO_TORCH, [["generate", "--pairs", "2", "--out", str(tmp_path / "data")]])
+    _one_line_error(r, "stereocalib generate: error: needs", "pip install 'stereocalib[synth]'")
+    assert not (tmp_path / "m.onnx").exists()
+
+
+def test_every_extra_named_on_a_missing_package_installs_it():
+    from stereocalib.cli import COMMAND_EXTRA, EXTRA_OF, SUBCOMMANDS
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert set(COMMAND_EXTRA) <= set(SUBCOMMANDS) and set(COMMAND_EXTRA.values()) <= set(extras)
+    distribution = {"skimage": "scikit-image"}
+    for package, extra in EXTRA_OF.items():
+        wanted = distribution.get(package, package)
+        assert any(d.split(">")[0].split("=")[0].strip() == wanted for d in extras[extra]), (package, extra)
+
+
 def test_an_old_onnx_runtime_is_one_line_naming_the_upgrade(tmp_path):
     old = tmp_path / "old" / "onnxruntime"
     old.mkdir(parents=True)

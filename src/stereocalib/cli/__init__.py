@@ -14,6 +14,23 @@ import sys
 from stereocalib._version import __version__
 from stereocalib.errors import StereocalibError
 
+#: The extra that installs each optional top-level package a command may import (pyproject.toml).
+EXTRA_OF = {
+    "torch": "torch",
+    "safetensors": "torch",
+    "numba": "synth",
+    "onnx": "onnx",
+    "lightning": "train",
+    "tensorboard": "train",
+    "pandas": "train",
+    "matplotlib": "train",
+    "torchvision": "train",
+    "skimage": "bench",
+    "gradio": "demo",
+}
+#: The extra each command beyond the core install needs (it names that one, whatever package is missing first).
+COMMAND_EXTRA = {"generate": "synth", "train": "train", "evaluate": "bench", "benchmark": "bench", "export": "onnx",
+                 "serve": "demo"}  # fmt: skip
 #: Subcommands in help order; each is the module ``stereocalib.cli.<name>``.
 SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export", "serve")
 
@@ -81,6 +98,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except StereocalibError as e:
         return fail(args.command, str(e))
+    except ModuleNotFoundError as e:  # an optional package this command needs: name the extra that installs it
+        package = (e.name or "").split(".")[0]
+        if package not in EXTRA_OF:
+            raise
+        extra = COMMAND_EXTRA.get(args.command, EXTRA_OF[package])
+        return fail(args.command, f"needs {package}, which is not installed here: pip install 'stereocalib[{extra}]'")
     except BrokenPipeError:  # stdout closed early (`... | head`): nothing more to say, and nowhere to say it
         sys.stderr.close()
         return 141

@@ -67,6 +67,8 @@ def run(args) -> int:
             file=sys.stderr,
         )
     if args.onnx:
+        import onnx  # noqa: F401 - first, so that a missing [onnx] extra is named before anything is loaded
+
         from stereocalib.inference.calibrator import Calibrator
 
         calibrator = Calibrator.load(args.checkpoint, backend="torch")
