@@ -17,7 +17,7 @@ from PIL import Image
 from blocking import NO_TORCH, TORCH_STACK, exit_codes, run_blocked
 from stereocalib.assets import example_files
 from stereocalib.inference.calibrator import SHIPPED_DIR, Calibrator
-from stereocalib.inference.network import ONNX_FILE
+from stereocalib.inference.network import MIN_ONNXRUNTIME, ONNX_FILE
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL_TORCH = "pip install 'stereocalib[torch]'"
@@ -27,6 +27,7 @@ def test_core_dependencies_are_the_light_install():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in meta["dependencies"]}
     assert names == {"numpy", "pillow", "opencv-python-headless", "tqdm", "pyyaml", "onnxruntime"}
+    assert f"onnxruntime>={'.'.join(map(str, MIN_ONNXRUNTIME))}" in meta["dependencies"]  # the runtime check's bound
     extras = meta["optional-dependencies"]
     assert any(d.startswith("torch") for d in extras["torch"]) and "stereocalib[torch" in extras["train"][0]
     assert {"train", "bench", "onnx", "pretrained", "torch"} <= set(extras)

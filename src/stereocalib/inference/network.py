@@ -26,7 +26,7 @@ from stereocalib.errors import StereocalibError
 BACKENDS = ("onnx", "torch")
 #: The shipped network as ONNX, beside model.json and model.safetensors.
 ONNX_FILE = "model.onnx"
-#: Oldest ONNX Runtime that runs the shipped file (opset 17, float16 initialisers cast at load).
+#: Oldest ONNX Runtime accepted, as in pyproject.toml (the file is opset 17; older runtimes are not tested).
 MIN_ONNXRUNTIME = (1, 16)
 #: ONNX Runtime threads per session: one pair (and its mirror) is a small batch, and on this project's 2-core machine
 #: one thread starts a session sooner and runs a pair faster than two (bench/install_light.py).
