@@ -25,6 +25,8 @@ CORE_TESTS = {
     "test_io_formats.py",
     "test_io_writers.py",
     "test_known.py",
+    "test_lens.py",
+    "test_rawrig.py",
     "test_viz.py",
 }
 

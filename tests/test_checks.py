@@ -39,7 +39,8 @@ def test_identical_images(pair):
 def test_swapped_pair_is_flagged_and_its_ground_fit_rejected(pair):
     result = Calibrator.load().predict(pair[1], pair[0], refine=True)
     assert any("swapped" in w for w in result.warnings)
-    assert not result.diagnostics["refine"]["used"] and "poor ground fit" in result.diagnostics["refine"]["reason"]
+    assert not result.diagnostics["refine"]["used"] and "swapped" in result.diagnostics["refine"]["reason"]
+    assert result.rig.pitch == Calibrator.load().predict(pair[1], pair[0]).rig.pitch  # the network's, unrefined
 
 
 def test_unrectified_pair_reports_the_vertical_offset(pair):

@@ -573,7 +573,7 @@ class Calibrator:
         and the geometry (:func:`stereocalib.core.images.equalised_principal_points`), so depth = fx * baseline /
         disparity holds; a non-zero one is reported as ``diagnostics["doffs_px"]``.
         """
-        from stereocalib.inference.checks import estimate_warnings, pair_warnings, scene_checked
+        from stereocalib.inference.checks import estimate_warnings, looks_swapped, pair_warnings, scene_checked
 
         known, implied = implied_known(check_known(known or {}))
         a, b = as_rgb(left, "left image", bgr), as_rgb(right, "right image", bgr)
@@ -592,6 +592,9 @@ class Calibrator:
         estimate = estimate.replace(warnings=tuple(found + scene)).with_diagnostics(checks={**facts, **scene_facts})
         if not refine:
             return estimate
+        if looks_swapped(facts):  # its disparities are not depths: the geometry would fit noise
+            reason = "left and right look swapped: the pair's disparities are not depths"
+            return estimate.with_diagnostics(refine={"used": False, "reason": reason})
         return with_known(refined(a, b, estimate), known, implied)
 
     # --- sequences -----------------------------------------------------------------------------------------

@@ -169,8 +169,9 @@ def pair_warnings(left: np.ndarray, right: np.ndarray) -> tuple[list[str], dict[
     negative = float(np.mean(moving[:, 0] < 0)) if len(moving) else 0.0
     limit = max(MAX_VERTICAL_PX, MAX_VERTICAL_PER_WIDTH * W)
     consistent, vertical = vertical_consensus(points, offsets, (W, H), limit)
-    facts.update(negative_disparity_fraction=negative, consistent_matches=float(consistent.sum()))
-    if len(moving) >= MIN_MATCHES and negative > SWAPPED_FRACTION:
+    facts.update(negative_disparity_fraction=negative, moving_matches=float(len(moving)))
+    facts["consistent_matches"] = float(consistent.sum())
+    if looks_swapped(facts):
         warnings.append(
             f"left and right look swapped ({negative:.0%} of the feature matches have negative disparity); "
             "pass the left camera's image first"
@@ -185,6 +186,13 @@ def pair_warnings(left: np.ndarray, right: np.ndarray) -> tuple[list[str], dict[
             "calibrating a raw rig (`stereocalib predict --raw LEFT RIGHT`) is not available yet"
         )
     return warnings, facts
+
+
+def looks_swapped(facts: dict) -> bool:
+    """Whether :func:`pair_warnings`' facts say left and right are swapped: most of MIN_MATCHES or more moving
+    feature matches have negative disparity."""
+    negative = facts.get("negative_disparity_fraction", 0.0)
+    return facts.get("moving_matches", 0) >= MIN_MATCHES and negative > SWAPPED_FRACTION
 
 
 def scene_warnings(left: np.ndarray, right: np.ndarray, rig) -> tuple[list[str], dict]:
