@@ -3,8 +3,6 @@ checked against OpenCV's projection, and the rig's pose recovered from exact dri
 
 from __future__ import annotations
 
-import math
-
 import cv2
 import numpy as np
 import pytest
@@ -13,6 +11,7 @@ from stereocalib.core.lens import Lens
 from stereocalib.refine import adjustment
 from stereocalib.refine.rawrig import calibrate_raw, initial_pose
 from stereocalib.refine.selfcal import StereoFeatures
+from test_selfcal import drive_views
 
 W, H, BASELINE = 1240, 376, 0.54
 LEFT = Lens("radtan", 700.0, 702.0, 612.0, 180.0, (-0.25, 0.08, 0.0005, -0.0003))
@@ -28,18 +27,10 @@ def _rig(rotation=ROTATION):
 def raw_drive(turn_deg=45.0, frames=12, noise=0.3, seed=0, points=1500, rotation=ROTATION):
     """Raw stereo features of a drive through random 3D points seen by the LEFT and RIGHT lenses (pose x_right =
     R x_left + T), with Gaussian noise [px]; the rig turns by ``turn_deg`` over the middle third, 1.5 m a frame."""
-    g = np.random.default_rng(seed)
-    world = np.column_stack([g.uniform(-30, 30, points), g.uniform(-8, 1.6, points), g.uniform(-20, 80, points)])
-    descriptors = g.normal(size=(points, 128)).astype(np.float32)
+    g, descriptors, views = drive_views(turn_deg, frames, seed, points)
     R, T = _rig(rotation)
-    turning = range(frames // 3, 2 * frames // 3)
-    heading, centre, out = 0.0, np.zeros(3), []
-    for k in range(frames):
-        if k:
-            heading += math.radians(turn_deg) / len(turning) if k in turning else 0.0
-            centre = centre + 1.5 * np.array([math.sin(heading), 0.0, math.cos(heading)])
-        c, s = math.cos(heading), math.sin(heading)
-        X = (world - centre) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    out = []
+    for X in views:
         Xr = X @ R.T + T
         front = (X[:, 2] > 2.0) & (Xr[:, 2] > 2.0)
         ul, ur = LEFT.project(np.where(front[:, None], X, 1.0)), RIGHT.project(np.where(front[:, None], Xr, 1.0))

@@ -17,22 +17,30 @@ PRIOR = {"fx": 455.0, "fy": 455.0, "u0": 622.0, "v0": 191.0}  # the network's ki
 PRIOR_SIGMA = {"fx": 250.0, "fy": 250.0, "u0": 30.0, "v0": 20.0}
 
 
-def drive(turn_deg: float, frames: int = 12, noise: float = 0.3, seed: int = 0, points: int = 1500, doffs=0.0):
-    """Stereo features of a drive through random 3D points, projected exactly (plus Gaussian noise [px]) by the
-    TRUTH camera; the rig turns by ``turn_deg`` in total over the middle third of the frames, 1.5 m per frame.
-    Each 3D point carries one random descriptor, so matching works as on images. ``doffs`` [px] shifts every right
-    keypoint (a rectification with a residual toe-in)."""
+def drive_views(turn_deg: float, frames: int = 12, seed: int = 0, points: int = 1500):
+    """A drive through random 3D points: (the generator, one random descriptor a point, the points in each frame's
+    optical frame). The rig turns by ``turn_deg`` in total over the middle third of the frames, 1.5 m per frame."""
     g = np.random.default_rng(seed)
     world = np.column_stack([g.uniform(-30, 30, points), g.uniform(-8, 1.6, points), g.uniform(-20, 80, points)])
     descriptors = g.normal(size=(points, 128)).astype(np.float32)
     turning = range(frames // 3, 2 * frames // 3)
-    heading, centre, out = 0.0, np.zeros(3), []
+    heading, centre, views = 0.0, np.zeros(3), []
     for k in range(frames):
         if k:
             heading += math.radians(turn_deg) / len(turning) if k in turning else 0.0
             centre = centre + 1.5 * np.array([math.sin(heading), 0.0, math.cos(heading)])
         c, s = math.cos(heading), math.sin(heading)
-        X = (world - centre) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])  # optical frame of frame k
+        views.append((world - centre) @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]))
+    return g, descriptors, views
+
+
+def drive(turn_deg: float, frames: int = 12, noise: float = 0.3, seed: int = 0, points: int = 1500, doffs=0.0):
+    """Stereo features of a drive (:func:`drive_views`), projected exactly (plus Gaussian noise [px]) by the
+    TRUTH camera. Each 3D point carries one random descriptor, so matching works as on images. ``doffs`` [px]
+    shifts every right keypoint (a rectification with a residual toe-in)."""
+    g, descriptors, views = drive_views(turn_deg, frames, seed, points)
+    out = []
+    for X in views:
         Z = np.maximum(X[:, 2], 1e-6)
         u = TRUTH["fx"] * X[:, 0] / Z + TRUTH["u0"]
         v = TRUTH["fy"] * X[:, 1] / Z + TRUTH["v0"]

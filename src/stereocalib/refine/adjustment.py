@@ -415,7 +415,9 @@ def sandwich_covariance(problem: Problem, normal: Normal) -> np.ndarray:
     if P < 3:
         return np.full((problem.k, problem.k), np.inf)
     S_inv = covariance_of(intrinsic_information(problem, normal))
-    return S_inv @ (scores.T @ scores * P / (P - 1) + normal.prior_hessian) @ S_inv
+    with np.errstate(invalid="ignore"):  # unconstrained directions are inf in S^-1: they stay inf (or NaN -> inf)
+        cov = S_inv @ (scores.T @ scores * P / (P - 1) + normal.prior_hessian) @ S_inv
+    return np.where(np.isnan(cov), np.inf, cov)
 
 
 def restricted(problem: Problem, x: np.ndarray, keep: np.ndarray) -> tuple[Problem, np.ndarray]:
