@@ -32,7 +32,7 @@ EXTRA_OF = {
 COMMAND_EXTRA = {"generate": "synth", "train": "train", "evaluate": "bench", "benchmark": "bench", "export": "onnx",
                  "serve": "demo"}  # fmt: skip
 #: Subcommands in help order; each is the module ``stereocalib.cli.<name>``.
-SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "export", "serve")
+SUBCOMMANDS = ("demo", "generate", "train", "evaluate", "benchmark", "predict", "rectify", "export", "serve")
 
 
 class StoreOnce(argparse._StoreAction):

@@ -59,6 +59,21 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
         raise StereocalibError(f"{path}: cannot read image ({e})") from None
 
 
+def image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(W, H) [px] of an image file as :func:`read_rgb` would return it (EXIF orientation applied), from its
+    header alone; a missing or unreadable file is a one-line error."""
+    path = Path(path)
+    try:
+        with Image.open(path) as im:
+            width, height = im.size
+            turned = im.getexif().get(0x0112, 1) in (5, 6, 7, 8)  # EXIF orientations that swap the axes
+    except FileNotFoundError:
+        raise StereocalibError(f"{path}: no such file") from None
+    except (UnidentifiedImageError, OSError, ValueError) as e:
+        raise StereocalibError(f"{path}: cannot read image ({e})") from None
+    return (height, width) if turned else (width, height)
+
+
 def check_size(size: tuple[int, int], what: str) -> None:
     """Raise if an image of ``size`` (W, H) px is larger than :data:`MAX_SIDE` a side or :data:`MAX_PIXELS`."""
     w, h = size
