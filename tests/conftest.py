@@ -27,6 +27,7 @@ CORE_TESTS = {
     "test_known.py",
     "test_lens.py",
     "test_rawrig.py",
+    "test_rectify_cli.py",
     "test_viz.py",
 }
 
