@@ -123,23 +123,34 @@ RECTIFIED = RectifiedModel()
 
 
 class RawModel:
-    """A raw rig: two lenses of one model (core.lens), each its own fx, fy, u0, v0 and distortion, and the right
-    camera's pose x_right = R x_left + T (OpenCV's convention) with R a rotation vector (rx, ry, rz) [rad] and T of
-    unit length (the baseline is the unit) along (-1, ty, tz) / |(-1, ty, tz)|: a horizontal rig, the right camera
-    to the right. Parameter names: ``left.fx`` ... ``left.k1`` ..., ``right.*``, ``rx ry rz``, ``ty tz``."""
+    """A raw rig: two lenses of one model (core.lens), each its own fx, aspect = fy / fx, u0, v0 and distortion,
+    and the right camera's pose x_right = R x_left + T (OpenCV's convention) with R a rotation vector (rx, ry, rz)
+    [rad] and T of unit length (the baseline is the unit) along (-1, ty, tz) / |(-1, ty, tz)|: a horizontal rig,
+    the right camera to the right. Parameter names: ``left.fx``, ``left.aspect``, ``left.u0``, ``left.v0``,
+    ``left.k1`` ..., ``right.*``, ``rx ry rz``, ``ty tz``."""
 
     def __init__(self, lens: str = "radtan") -> None:
         if lens not in LENS_COEFFICIENTS:
             raise ValueError(f"lens model {lens!r}: one of {', '.join(LENS_COEFFICIENTS)}")
         self.lens = lens
-        camera = ("fx", "fy", "u0", "v0", *LENS_COEFFICIENTS[lens])
+        camera = ("fx", "aspect", "u0", "v0", *LENS_COEFFICIENTS[lens])
         self.camera_names = camera
         self.names = (*(f"left.{n}" for n in camera), *(f"right.{n}" for n in camera), "rx", "ry", "rz", "ty", "tz")
 
     def rig(self, values) -> tuple[Lens, Lens, np.ndarray, np.ndarray]:
         """(left lens, right lens, R (3, 3), T (3,) of unit length) of a parameter tuple in :attr:`names` order."""
         c = len(self.camera_names)
-        lenses = [Lens(self.lens, *values[o : o + 4], tuple(values[o + 4 : o + c])) for o in (0, c)]
+        lenses = [
+            Lens(
+                self.lens,
+                values[o],
+                values[o] * values[o + 1],
+                values[o + 2],
+                values[o + 3],
+                tuple(values[o + 4 : o + c]),
+            )
+            for o in (0, c)
+        ]
         rx, ry, rz, ty, tz = values[2 * c :]
         R = rotation_matrices(np.array([[rx, ry, rz]], dtype=np.float64))[0]
         T = np.array([-1.0, ty, tz]) / math.sqrt(1.0 + ty * ty + tz * tz)
@@ -151,7 +162,7 @@ class RawModel:
 
         T = np.asarray(T, dtype=np.float64).reshape(3)
         rotation = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].ravel()
-        cameras = [(lens.fx, lens.fy, lens.u0, lens.v0, *lens.coefficients) for lens in (left, right)]
+        cameras = [(lens.fx, lens.fy / lens.fx, lens.u0, lens.v0, *lens.coefficients) for lens in (left, right)]
         return (*cameras[0], *cameras[1], *rotation, T[1] / -T[0], T[2] / -T[0])
 
     @staticmethod

@@ -25,6 +25,7 @@ from stereocalib.core.lens import Lens
 from stereocalib.errors import StereocalibError
 from stereocalib.refine.adjustment import RawModel, covariance_of, intrinsic_information, sandwich_covariance
 from stereocalib.refine.selfcal import (
+    ASPECT_SIGMA,
     FEATURES,
     MIN_PAIRS,
     StereoFeatures,
@@ -34,6 +35,7 @@ from stereocalib.refine.selfcal import (
     _sift,
     _squared_distances,
     _without_repeats,
+    profiled_scale,
     robust_solve,
     select_pairs,
 )
@@ -129,7 +131,7 @@ def calibrate_raw(
     start = model.values(left, right, R0, T0)
     values = dict(zip(model.names, start))
     fixed = {n: values[n] for n in known}
-    prior_sigma = dict(prior_sigma or {})
+    prior_sigma = {f"{side}.aspect": ASPECT_SIGMA for side in ("left", "right")} | dict(prior_sigma or {})
     prior = {n: (values[n], prior_sigma[n]) for n in model.names if n not in fixed and n in prior_sigma}
     free = [n for n in model.names if n not in fixed]
 
@@ -140,6 +142,15 @@ def calibrate_raw(
         warnings.append(f"the frames break into {len(parts)} parts that share no scene points; the longest is used")
     if len(pairs) < MIN_PAIRS:
         raise StereocalibError(f"only {len(pairs)} frame pair(s) share enough matched points (need {MIN_PAIRS})")
+    focal = [n for n in ("left.fx", "right.fx") if n not in fixed]
+    if focal:  # the joint cost has wrong basins: the focal lengths are profiled first (as in self_calibrate)
+        # the pose and the distortion follow the focal lengths along the profile (a held distortion bends it)
+        follow = [
+            n for n in model.names if n not in fixed and (n in POSE_NAMES or n.split(".")[1].startswith(("k", "p")))
+        ]
+        factor = profiled_scale(pairs, start, fixed, model, focal, free=follow)
+        start = tuple(v * factor if n in focal else v for n, v in zip(model.names, start))
+        prior = {n: (start[model.names.index(n)] if n in focal else m, s) for n, (m, s) in prior.items()}
     problem = _problem(pairs, free, fixed, prior, model)
     problem, x, normal, solve = robust_solve(problem, pairs, start)
     k = problem.k

@@ -276,26 +276,43 @@ def _focal_guess(pairs: Sequence[FramePair], intrinsics) -> float:
 def _profiled_focal(pairs: Sequence[FramePair], intrinsics, fixed: dict[str, float]) -> float:
     """The fx with the lowest held-adjustment cost on a continuation profile around the PnP guess (see
     :func:`self_calibrate`)."""
+    guess = _focal_guess(_point_subset(pairs), intrinsics)
+    return intrinsics[0] * profiled_scale(pairs, intrinsics, fixed, RECTIFIED, ("fx",), guess=guess / intrinsics[0])
+
+
+def _point_subset(pairs: Sequence[FramePair]) -> list[FramePair]:
+    """Copies of the pairs with PROFILE_POINTS of their points each (a fixed random choice)."""
     rng = np.random.default_rng(0)
     subset = []
     for p in pairs:
         keep = np.sort(rng.choice(len(p.first), min(PROFILE_POINTS, len(p.first)), replace=False))
         subset.append(replace(p))
         subset[-1].subset(keep)
-    guess = _focal_guess(subset, intrinsics)
+    return subset
+
+
+def profiled_scale(
+    pairs: Sequence[FramePair], start, fixed: dict[str, float], model, scaled: Sequence[str], free=(), guess=1.0
+) -> float:
+    """The factor on the ``scaled`` parameters (focal lengths) of ``model``'s parameter tuple ``start`` with the
+    lowest held-adjustment cost: motions and points (and the parameters ``free``) adjusted with the others held
+    (Cauchy loss, PROFILE_POINTS a pair), the factor stepped by PROFILE_STEP from ``guess`` up and down over
+    PROFILE_RANGE, each step warm-started from its neighbour so the motions follow it smoothly."""
+    subset = _point_subset(pairs)
+    base = {**dict(zip(model.names, start)), **fixed}
     up = int(math.log(PROFILE_RANGE[1]) / math.log1p(PROFILE_STEP))
     down = int(-math.log(PROFILE_RANGE[0]) / math.log1p(PROFILE_STEP))
     profile: dict[float, float] = {}
     for direction, steps in ((1, up), (-1, down)):
         x = None
         for n in range(steps + 1):
-            f = guess * (1 + PROFILE_STEP) ** (direction * n)
-            values = {**dict(zip(INTRINSICS, intrinsics)), **fixed, "fx": f}
-            held = _problem(subset, [], values, {})
+            factor = guess * (1 + PROFILE_STEP) ** (direction * n)
+            values = {**base, **{name: base[name] * factor for name in scaled}}
+            held = _problem(subset, list(free), {k: v for k, v in values.items() if k not in free}, {}, model)
             if x is None:
-                x = _initial_vector(held, subset, tuple(values[k] for k in INTRINSICS))
+                x = _initial_vector(held, subset, tuple(values[k] for k in model.names))
             x, cost, _ = adjust(held, x, 1.0, iterations=10, loss="cauchy")
-            profile[f] = cost
+            profile[factor] = cost
     return min(profile, key=profile.get)
 
 
