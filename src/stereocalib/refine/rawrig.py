@@ -46,6 +46,10 @@ MIN_STEREO_MATCHES = 30
 FUNDAMENTAL_PX = 2.0
 #: RANSAC threshold of the start's essential matrix [px at the left focal length].
 ESSENTIAL_PX = 1.0
+#: Profile-and-solve rounds at most when the focal lengths are free, and the relative change of a focal length
+#: below which they stand still (an exact rendered drive: +7.5 %, +1.5 %, +1.5 % after rounds 1, 2, 3).
+RESTARTS = 4
+RESTART_TOLERANCE = 1e-3
 #: Rig parameters: the rotation vector of R and the direction of T.
 POSE_NAMES = ("rx", "ry", "rz", "ty", "tz")
 
@@ -143,16 +147,23 @@ def calibrate_raw(
     if len(pairs) < MIN_PAIRS:
         raise StereocalibError(f"only {len(pairs)} frame pair(s) share enough matched points (need {MIN_PAIRS})")
     focal = [n for n in ("left.fx", "right.fx") if n not in fixed]
-    if focal:  # the joint cost has wrong basins: the focal lengths are profiled first (as in self_calibrate)
-        # the pose and the distortion follow the focal lengths along the profile (a held distortion bends it)
-        follow = [
-            n for n in model.names if n not in fixed and (n in POSE_NAMES or n.split(".")[1].startswith(("k", "p")))
-        ]
-        factor = profiled_scale(pairs, start, fixed, model, focal, free=follow)
-        start = tuple(v * factor if n in focal else v for n, v in zip(model.names, start))
-        prior = {n: (start[model.names.index(n)] if n in focal else m, s) for n, (m, s) in prior.items()}
-    problem = _problem(pairs, free, fixed, prior, model)
-    problem, x, normal, solve = robust_solve(problem, pairs, start)
+    # the pose and the distortion follow the focal lengths along the profile (a held distortion bends it)
+    follow = [n for n in model.names if n not in fixed and (n in POSE_NAMES or n.split(".")[1].startswith(("k", "p")))]
+    rounds = 0
+    for rounds in range(1, (RESTARTS if focal else 1) + 1):  # noqa: B007 (the count is reported)
+        if focal:  # the joint cost has wrong basins: the focal lengths are profiled first (as in self_calibrate)
+            factor = profiled_scale(pairs, start, fixed, model, focal, free=follow)
+            start = tuple(v * factor if n in focal else v for n, v in zip(model.names, start))
+            prior = {n: (start[model.names.index(n)] if n in focal else m, s) for n, (m, s) in prior.items()}
+        problem = _problem(pairs, free, fixed, prior, model)
+        problem, x, normal, solve = robust_solve(problem, pairs, start)
+        # A long curved valley between the focal lengths and the distortion: the solve stops short of its floor,
+        # and a new profile from where it stopped goes on. Done when the focal lengths stand still.
+        solved = {**fixed, **dict(zip(free, x[: problem.k]))}
+        moved = max(abs(solved[n] / dict(zip(model.names, start))[n] - 1) for n in focal) if focal else 0.0
+        start = tuple(solved[n] for n in model.names)
+        if moved < RESTART_TOLERANCE:
+            break
     k = problem.k
     covariance = covariance_of(intrinsic_information(problem, normal))
     spread = sandwich_covariance(problem, normal)
@@ -162,11 +173,18 @@ def calibrate_raw(
     sigma = dict.fromkeys(model.names, 0.0)
     for c, name in enumerate(free):
         sigma[name] = math.sqrt(variance[c]) if math.isfinite(variance[c]) and variance[c] >= 0 else math.inf
+    loose = [n for n in free if not math.isfinite(sigma[n])]
+    if loose:
+        warnings.append(
+            f"the drive does not pin {', '.join(loose)} (a singular information): the calibration is not usable; "
+            "give what is known (--known) or a drive that turns"
+        )
     diagnostics = {
         "frames": len(frames),
         "pairs": len(pairs),
         "candidate_pairs": tried,
         "essential_inliers": inliers,
+        "rounds": rounds,
         "points": int(len(problem.first)),
         "outliers": int((~solve["inlier"]).sum()),
         "noise_px": solve["noise_px"],
