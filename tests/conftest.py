@@ -28,6 +28,7 @@ CORE_TESTS = {
     "test_lens.py",
     "test_rawrig.py",
     "test_rectify_cli.py",
+    "test_raw_cli.py",
     "test_viz.py",
 }
 

@@ -109,6 +109,13 @@ def register(sub) -> None:
         "--cloud", metavar="OUT.ply", help="write the pair's coloured point cloud (vehicle frame, binary PLY)"
     )
     p.add_argument("--per-frame", metavar="FILE.csv", help="sequence mode: write each frame's estimate to a CSV")
+    p.add_argument(
+        "--raw",
+        action="store_true",
+        help="the pairs are raw (never rectified): re-estimate the right camera's pose R, T over the frames with the "
+        "lenses of --calib (an OpenCV stereo file K1 D1 K2 D2 R T) held, e.g. a rig whose calibration drifted; "
+        "--known baseline=M sets |T|; --out FILE writes the new OpenCV stereo file (then: stereocalib rectify)",
+    )
     p.set_defaults(func=run)
 
 
@@ -191,7 +198,56 @@ def write_pictures(left, right, result, viz: str | None, cloud: str | None) -> N
         print(f"wrote {cloud} ({len(points)} points, vehicle frame)", file=sys.stderr)
 
 
+def run_raw(args) -> int:
+    """``predict --raw``: a raw rig's pose from its frames, its lenses known (:mod:`stereocalib.inference.raw`)."""
+    from stereocalib.atomic import check_writable
+    from stereocalib.inference.known import parse_known
+    from stereocalib.inference.raw import raw_json, raw_pose
+    from stereocalib.inference.sequence import match_pairs
+    from stereocalib.io.opencv import read_raw, write_raw
+
+    if not args.calib:
+        raise StereocalibError(
+            "--raw needs --calib rig.yml with both cameras' K and D (an OpenCV stereo file): calibrating the lenses "
+            "of a raw rig from its images is not built yet; the pose R, T is re-estimated from the frames"
+        )
+    if args.format not in ("cityscapes", "opencv"):
+        raise StereocalibError("--raw writes an OpenCV stereo file (--format opencv); other formats are not built yet")
+    known = {}
+    for text in args.known or ():
+        known.update(parse_known(text))
+    if set(known) - {"baseline"}:
+        raise StereocalibError(f"--raw takes --known baseline=M only, got {', '.join(sorted(known))}")
+    if args.out:
+        check_writable(Path(args.out))
+    if args.left_dir or args.right_dir:
+        if not (args.left_dir and args.right_dir) or args.left or args.right:
+            raise StereocalibError("give LEFT RIGHT or both --left-dir and --right-dir")
+        pairs = [(left, right) for _, left, right in match_pairs(args.left_dir, args.right_dir)]
+    elif args.left and args.right:
+        pairs = [(args.left, args.right)]
+    else:
+        raise StereocalibError("give LEFT RIGHT raw image files, or --left-dir and --right-dir")
+    calib = read_raw(args.calib)
+    rig, result = raw_pose(pairs, calib, known.get("baseline"), progress=not args.json)
+    out = raw_json(rig, result, calib)
+    for warning in out["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
+    if args.out:
+        write_raw(rig, args.out)
+    text = json.dumps(out, indent=2, allow_nan=False)
+    if args.json or not args.out:
+        print(text)
+    else:
+        change = ", ".join(f"{v:+.4f}" for v in out["rotation_change_deg"])
+        print(f"raw rig: rotation {out['rotation_deg']:.4f} deg, change from {args.calib} ({change}) deg; "
+              f"written to {args.out}")  # fmt: skip
+    return 0
+
+
 def run(args) -> int:
+    if args.raw:
+        return run_raw(args)
     from stereocalib.atomic import atomic_write_text
     from stereocalib.core.images import read_pair
     from stereocalib.inference.sequence import match_pairs
