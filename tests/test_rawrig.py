@@ -24,16 +24,17 @@ def _rig(rotation=ROTATION):
     return cv2.Rodrigues(np.asarray(rotation, dtype=np.float64))[0], T_METRES
 
 
-def raw_drive(turn_deg=45.0, frames=12, noise=0.3, seed=0, points=1500, rotation=ROTATION):
+def raw_drive(turn_deg=45.0, frames=12, noise=0.3, seed=0, points=1500, rotation=ROTATION, lenses=(LEFT, RIGHT),
+              translation=T_METRES):  # fmt: skip
     """Raw stereo features of a drive through random 3D points seen by the LEFT and RIGHT lenses (pose x_right =
     R x_left + T), with Gaussian noise [px]; the rig turns by ``turn_deg`` over the middle third, 1.5 m a frame."""
     g, descriptors, views = drive_views(turn_deg, frames, seed, points)
-    R, T = _rig(rotation)
+    R, T = _rig(rotation)[0], translation
     out = []
     for X in views:
         Xr = X @ R.T + T
         front = (X[:, 2] > 2.0) & (Xr[:, 2] > 2.0)
-        ul, ur = LEFT.project(np.where(front[:, None], X, 1.0)), RIGHT.project(np.where(front[:, None], Xr, 1.0))
+        ul, ur = (lens.project(np.where(front[:, None], P, 1.0)) for lens, P in zip(lenses, (X, Xr)))
         inside = lambda p: (p[:, 0] > 0) & (p[:, 0] < W) & (p[:, 1] > 0) & (p[:, 1] < H)  # noqa: E731
         seen = np.flatnonzero(front & inside(ul) & inside(ur) & (np.hypot(X[:, 0], X[:, 1]) / X[:, 2] < 1.0))
         left = ul[seen] + g.normal(0, noise, (len(seen), 2))
@@ -86,3 +87,15 @@ def test_a_drive_recovers_the_rigs_pose_with_the_lenses_known(rotation_deg):
     for c, name in ((1, "ty"), (2, "tz")):
         assert abs(r.T[c] / -r.T[0] - T[c] / -T[0]) < 3 * r.sigma[name], (name, r.T, r.sigma)
     assert all(r.sigma[n] == 0 for n in known)
+
+
+def test_a_rectified_rig_given_as_raw_is_said_to_be_rectified():
+    from stereocalib.inference.raw import rectified_note
+
+    pinhole = Lens("pinhole", 700.0, 700.0, 620.0, 188.0)
+    frames = raw_drive(rotation=np.zeros(3), lenses=(pinhole, pinhole), translation=np.array([-BASELINE, 0.0, 0.0]))
+    r = calibrate_raw(frames, pinhole, pinhole, known=[n for n in adjustment.RawModel("pinhole").names if "." in n])
+    assert "looks rectified already" in (rectified_note(r) or ""), r.diagnostics
+    turned = calibrate_raw(raw_drive(rotation=np.radians([0.0, 0.3, 0.0])), LEFT, RIGHT,
+                           known=[n for n in adjustment.RawModel("radtan").names if "." in n])  # fmt: skip
+    assert rectified_note(turned) is None

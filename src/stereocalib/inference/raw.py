@@ -18,6 +18,9 @@ from stereocalib.errors import StereocalibError
 from stereocalib.refine.adjustment import RawModel
 from stereocalib.refine.rawrig import RawCalibration, calibrate_raw, raw_features
 
+#: A rig turned by less than this [deg] (or 3 of its sigmas), undistorted, T along x, is a rectified one.
+RECTIFIED_DEG = 0.01
+
 
 def raw_pose(
     pairs: Sequence[tuple[str | Path, str | Path]], calib: RawRig, baseline: float | None = None, progress=False
@@ -41,7 +44,28 @@ def raw_pose(
     length = calib.baseline if baseline is None else float(baseline)
     if not (math.isfinite(length) and length > 0):
         raise StereocalibError(f"baseline {length}: the metric length of T must be a positive number of metres")
-    return RawRig(result.left, result.right, result.R, result.T * length, calib.width, calib.height), result
+    rig = RawRig(result.left, result.right, result.R, result.T * length, calib.width, calib.height)
+    note = rectified_note(result)
+    if note:
+        result.warnings.append(note)
+    return rig, result
+
+
+def rectified_note(result: RawCalibration) -> str | None:
+    """The line saying a raw rig is a rectified one already (no distortion, R = I and T along x within 3 sigmas or
+    RECTIFIED_DEG), or None."""
+    angle = math.degrees(float(np.linalg.norm(cv2.Rodrigues(result.R)[0])))
+    tx = abs(result.T[0])
+    straight = (
+        abs(result.T[1]) / tx < 3 * result.sigma["ty"] + 1e-3 and abs(result.T[2]) / tx < 3 * result.sigma["tz"] + 1e-2
+    )
+    undistorted = not any(result.left.coefficients) and not any(result.right.coefficients)
+    if undistorted and straight and angle < max(3 * result.diagnostics["rotation_sigma_deg"], RECTIFIED_DEG):
+        return (
+            f"the pair looks rectified already (rotation {angle:.4f} deg, no distortion, T along x): `predict` "
+            "without --raw calibrates it with the network and the ground plane"
+        )
+    return None
 
 
 def raw_json(rig: RawRig, result: RawCalibration, previous: RawRig) -> dict:
