@@ -66,3 +66,49 @@ def test_raw_without_the_lenses_is_one_line(tmp_path):
         "predict", "--raw", str(tmp_path / "a.png"), str(tmp_path / "a.png"), "--calib", str(tmp_path / "rig.yml")
     )
     assert r.returncode == 2 and "another camera mode" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+KALIBR_RAW = """cam0:
+  camera_model: pinhole
+  distortion_coeffs: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]
+  distortion_model: radtan
+  intrinsics: [458.654, 457.296, 367.215, 248.375]
+  resolution: [752, 480]
+cam1:
+  T_cn_cnm1:
+  - [0.9999972564779, 0.0022312146, 0.0003800, -0.1101]
+  - [-0.0022317, 0.9999967, 0.0012563, 0.0003994]
+  - [-0.0003772, -0.0012572, 0.9999991, -0.0008534]
+  - [0.0, 0.0, 0.0, 1.0]
+  camera_model: pinhole
+  distortion_coeffs: [-0.28368365, 0.07451284, -0.00010473, -3.55590700e-05]
+  distortion_model: radtan
+  intrinsics: [457.587, 456.134, 379.999, 255.238]
+  resolution: [752, 480]
+"""  # the layout of a Kalibr camchain of a EuRoC-like rig (numbers of that shape)
+
+
+def test_a_kalibr_camchain_is_a_raw_rig_both_ways(tmp_path):
+    from stereocalib.io import read_raw_rig, write_raw_rig
+
+    (tmp_path / "camchain.yaml").write_text(KALIBR_RAW)
+    chain = read_raw_rig(tmp_path / "camchain.yaml")  # recognised as Kalibr by its content
+    assert chain.model == "radtan" and chain.left.coefficients[0] == -0.28340811 and chain.right.u0 == 379.999
+    np.testing.assert_allclose(chain.T, [-0.1101, 0.0003994, -0.0008534])
+    assert chain.R[0, 1] == 0.0022312146 and chain.baseline == pytest.approx(0.11010, abs=1e-4)
+    R = cv2.Rodrigues(np.array([-0.00126, 0.00038, -0.00223]))[0]
+    left = Lens("radtan", 458.654, 457.296, 367.215, 248.375, (-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05))
+    right = Lens("fisheye", 457.587, 456.134, 379.999, 255.238, (-0.01, 0.002, 0.0, 0.0))
+    for rig in (RawRig(left, left, R, [-0.1101, 0.0004, -0.00085], 752, 480),
+                RawRig(right, right, R, [-0.1101, 0.0004, -0.00085], 752, 480)):  # fmt: skip
+        write_raw_rig(rig, tmp_path / "out.yaml", "kalibr")
+        text = (tmp_path / "out.yaml").read_text()
+        assert "T_cn_cnm1" in text and ("equidistant" in text) == (rig.model == "fisheye")
+        back = read_raw_rig(tmp_path / "out.yaml")
+        assert back.model == rig.model and (back.width, back.height) == (752, 480)
+        np.testing.assert_allclose(back.R, rig.R, atol=1e-12)
+        np.testing.assert_allclose(back.T, rig.T, atol=1e-12)
+        np.testing.assert_allclose(back.left.K, rig.left.K) and np.testing.assert_allclose(back.left.D, rig.left.D)
+    r = run_cli("rectify", "--calib", str(tmp_path / "out.yaml"), str(tmp_path / "a.png"), str(tmp_path / "a.png"),
+                "--out", str(tmp_path / "x"))  # fmt: skip
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1  # a.png is missing: one line

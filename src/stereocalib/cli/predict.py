@@ -113,8 +113,9 @@ def register(sub) -> None:
         "--raw",
         action="store_true",
         help="the pairs are raw (never rectified): re-estimate the right camera's pose R, T over the frames with the "
-        "lenses of --calib (an OpenCV stereo file K1 D1 K2 D2 R T) held, e.g. a rig whose calibration drifted; "
-        "--known baseline=M sets |T|; --out FILE writes the new OpenCV stereo file (then: stereocalib rectify)",
+        "lenses of --calib (an OpenCV stereo file K1 D1 K2 D2 R T, or a Kalibr camchain.yaml) held, e.g. a rig whose "
+        "calibration drifted; --known baseline=M sets |T|; --out FILE writes the new rig (--format opencv, the "
+        "default, or kalibr; then: stereocalib rectify)",
     )
     p.set_defaults(func=run)
 
@@ -204,15 +205,16 @@ def run_raw(args) -> int:
     from stereocalib.inference.known import parse_known
     from stereocalib.inference.raw import raw_json, raw_pose
     from stereocalib.inference.sequence import match_pairs
-    from stereocalib.io.opencv import read_raw, write_raw
+    from stereocalib.io import RAW_FORMATS, read_raw_rig, write_raw_rig
 
     if not args.calib:
         raise StereocalibError(
-            "--raw needs --calib rig.yml with both cameras' K and D (an OpenCV stereo file): calibrating the lenses "
-            "of a raw rig from its images is not built yet; the pose R, T is re-estimated from the frames"
+            "--raw needs --calib with both cameras' K and D (an OpenCV stereo file or a Kalibr camchain): "
+            "calibrating the lenses of a raw rig from its images is not built yet; the pose R, T is re-estimated"
         )
-    if args.format not in ("cityscapes", "opencv"):
-        raise StereocalibError("--raw writes an OpenCV stereo file (--format opencv); other formats are not built yet")
+    out_format = "opencv" if args.format == "cityscapes" else args.format  # the default: OpenCV's stereo file
+    if out_format not in RAW_FORMATS:
+        raise StereocalibError(f"--raw writes {' or '.join(RAW_FORMATS)} (--format), not {args.format}")
     known = {}
     for text in args.known or ():
         known.update(parse_known(text))
@@ -228,13 +230,13 @@ def run_raw(args) -> int:
         pairs = [(args.left, args.right)]
     else:
         raise StereocalibError("give LEFT RIGHT raw image files, or --left-dir and --right-dir")
-    calib = read_raw(args.calib)
+    calib = read_raw_rig(args.calib)
     rig, result = raw_pose(pairs, calib, known.get("baseline"), progress=not args.json)
     out = raw_json(rig, result, calib)
     for warning in out["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
     if args.out:
-        write_raw(rig, args.out)
+        write_raw_rig(rig, args.out, out_format)
     text = json.dumps(out, indent=2, allow_nan=False)
     if args.json or not args.out:
         print(text)

@@ -6,7 +6,8 @@ Examples::
     stereocalib rectify --calib rig.yml --left-dir raw/left --right-dir raw/right --out rectified
 
 ``--calib``: an OpenCV stereo file (K1 D1 K2 D2 R T, the image size and ``lens_model`` radtan or fisheye; what
-``cv2.stereoCalibrate`` gives and ``generate --preset raw`` writes per pair). Writes DIR/left/ and DIR/right/ (the
+``cv2.stereoCalibrate`` gives and ``generate --preset raw`` writes per pair) or a Kalibr camchain.yaml (pinhole
+cameras, radtan or equidistant distortion, cam1's T_cn_cnm1). Writes DIR/left/ and DIR/right/ (the
 input files' names, as PNG) and DIR/calib.json, the rectified rig (Cityscapes camera JSON), which ``predict --calib``
 reads: raw frames -> ``rectify`` -> ``predict --refine`` for the mount pose.
 """
@@ -22,7 +23,7 @@ def register(sub) -> None:
     p = sub.add_parser("rectify", help="rectify raw stereo images with a raw rig's calibration",
                        description=__doc__.split("\n\n")[0])  # fmt: skip
     p.add_argument("images", nargs="*", metavar="LEFT RIGHT", help="one raw pair (or --left-dir/--right-dir)")
-    p.add_argument("--calib", required=True, help="the raw rig: OpenCV stereo YAML with K1 D1 K2 D2 R T")
+    p.add_argument("--calib", required=True, help="the raw rig: OpenCV stereo YAML (K1 D1 K2 D2 R T), Kalibr camchain")
     p.add_argument("--left-dir", default=None, help="folder of raw left frames (names matched to --right-dir)")
     p.add_argument("--right-dir", default=None, help="folder of raw right frames")
     p.add_argument("--alpha", default="0", help="0 (default): only valid pixels; 1: every raw pixel kept (OpenCV)")
@@ -40,8 +41,7 @@ def run(args) -> int:
     from stereocalib.atomic import atomic_write_bytes
     from stereocalib.core.images import image_size, read_rgb
     from stereocalib.inference.sequence import match_pairs
-    from stereocalib.io import write_calibration
-    from stereocalib.io.opencv import read_raw
+    from stereocalib.io import read_raw_rig, write_calibration
     from stereocalib.refine.rectify import Rectifier
 
     folders = args.left_dir is not None or args.right_dir is not None
@@ -53,7 +53,7 @@ def run(args) -> int:
         alpha = float(args.alpha)
     except ValueError:
         raise StereocalibError(f"--alpha {args.alpha!r}: a number between 0 and 1") from None
-    rectifier = Rectifier(read_raw(args.calib), alpha)
+    rectifier = Rectifier(read_raw_rig(args.calib), alpha)
     if folders:
         pairs = [(Path(left), Path(right)) for _, left, right in match_pairs(args.left_dir, args.right_dir)]
     else:

@@ -222,3 +222,27 @@ def write_calibration(
         module.write(rig, path, **_size_kw(format, width, height), **{**options, **kw})
     except OSError as e:  # formats that write through atomic.py directly (cityscapes)
         raise StereocalibError(f"{path}: cannot write calibration file ({e.strerror or e})") from None
+
+
+#: Formats a raw rig (two lenses with distortion and their relative pose) is read from and written to.
+RAW_FORMATS: tuple[str, ...] = ("opencv", "kalibr")
+
+
+def read_raw_rig(path: str | os.PathLike):
+    """A raw rig (:class:`~stereocalib.core.lens.RawRig`) from an OpenCV stereo file (K1 D1 K2 D2 R T) or a Kalibr
+    camchain.yaml, recognised by their content."""
+    text = read_text(path)
+    format = guess_format(path, text)
+    if format not in RAW_FORMATS:
+        raise StereocalibError(
+            f"{path}: a {format} file holds a rectified rig; a raw rig is read from an OpenCV stereo file (K1 D1 K2 "
+            "D2 R T) or a Kalibr camchain.yaml"
+        )
+    return _module(format).loads_raw(text, str(path))
+
+
+def write_raw_rig(rig, path: str | os.PathLike, format: str = "opencv") -> None:
+    """Write a raw rig atomically as an OpenCV stereo file or a Kalibr camchain.yaml (:data:`RAW_FORMATS`)."""
+    if format not in RAW_FORMATS:
+        raise StereocalibError(f"a raw rig is written as {' or '.join(RAW_FORMATS)}, not {format}")
+    write_text(path, _module(format).dumps_raw(rig))

@@ -11,6 +11,10 @@ shortest round-trip repr); the image size is required.
 Read (``yaml.safe_load``): cam0's intrinsics; the distortion coefficients must be zero; when cam1 is there it
 must share them and its T_cn_cnm1 must be a pure x translation (rotation the identity, y = z = 0, to 1e-9),
 baseline = -T[0,3]; without cam1 the baseline is NaN. Kalibr has no mount pose: NaN.
+
+A raw rig (:func:`loads_raw`, :func:`dumps_raw`): each camera its own ``intrinsics`` and ``distortion_model``
+"radtan" (k1 k2 r1 r2, OpenCV's k1 k2 p1 p2) or "equidistant" (k1..k4, OpenCV's fisheye), both cameras one model;
+``cam1.T_cn_cnm1`` gives R and T of x_right = R x_left + T (OpenCV's convention) as they are.
 """
 
 from __future__ import annotations
@@ -135,3 +139,76 @@ def loads(text: str, source: str = "camchain.yaml") -> StereoRig:
 def read(path: str | os.PathLike) -> StereoRig:
     """Read a Kalibr camchain.yaml."""
     return loads(read_text(path), str(path))
+
+
+#: Kalibr distortion model <-> our lens model (core.lens).
+RAW_LENSES = {"radtan": "radtan", "equidistant": "fisheye"}
+
+
+def _raw_camera(data: dict, name: str, source: str):
+    from stereocalib.core.lens import Lens
+
+    cam = data.get(name)
+    if not isinstance(cam, dict):
+        raise StereocalibError(f"{source}: missing section '{name}' (a raw rig needs cam0 and cam1)")
+    if cam.get("camera_model") != CAMERA_MODEL:
+        raise StereocalibError(
+            f"{source}: field '{name}.camera_model' is {cam.get('camera_model')!r}; only 'pinhole' is supported"
+        )
+    model = cam.get("distortion_model", "radtan")
+    if model not in RAW_LENSES:
+        raise StereocalibError(f"{source}: field '{name}.distortion_model' is {model!r}: radtan or equidistant")
+    fx, fy, u0, v0 = numbers(cam.get("intrinsics"), source, f"{name}.intrinsics", 4)
+    coefficients = numbers(cam.get("distortion_coeffs", [0.0] * 4), source, f"{name}.distortion_coeffs", 4)
+    size = cam.get("resolution")
+    if not isinstance(size, list) or len(size) != 2:
+        raise StereocalibError(f"{source}: field '{name}.resolution' must be [width, height] (a raw rig needs it)")
+    width, height = (pixel_count(v, source, f"{name}.resolution") for v in size)
+    return Lens(RAW_LENSES[model], fx, fy, u0, v0, tuple(coefficients)), (width, height)
+
+
+def loads_raw(text: str, source: str = "camchain.yaml"):
+    """Parse a raw rig's camchain.yaml (module doc) into a :class:`~stereocalib.core.lens.RawRig`."""
+    from stereocalib.core.lens import RawRig
+
+    data = load_yaml(text, source)
+    if not isinstance(data, dict):
+        raise StereocalibError(f"{source}: not a Kalibr camchain.yaml (expected a mapping with cam0 and cam1)")
+    left, size = _raw_camera(data, "cam0", source)
+    right, size1 = _raw_camera(data, "cam1", source)
+    if size != size1:
+        raise StereocalibError(f"{source}: cam0 is {size[0]}x{size[1]} px and cam1 {size1[0]}x{size1[1]}: one size")
+    rows = data["cam1"].get("T_cn_cnm1")
+    if not isinstance(rows, list) or len(rows) != 4:
+        raise StereocalibError(f"{source}: field 'cam1.T_cn_cnm1' must be a 4x4 matrix")
+    t = np.array([numbers(r, source, "cam1.T_cn_cnm1", 4) for r in rows])
+    return RawRig(left, right, t[:3, :3], t[:3, 3], *size)
+
+
+def dumps_raw(rig) -> str:
+    """camchain.yaml text of a raw rig (:class:`~stereocalib.core.lens.RawRig`)."""
+    import yaml
+
+    model = {"pinhole": "radtan", "radtan": "radtan", "fisheye": "equidistant"}[rig.model]  # pinhole: zeros
+
+    def camera(lens, overlaps: int, topic: str) -> dict:
+        coefficients = list(lens.coefficients) or [0.0] * 4
+        if len(coefficients) != 4:
+            raise StereocalibError(f"a Kalibr camchain holds 4 distortion coefficients, the lens has {coefficients}")
+        return {
+            "cam_overlaps": [overlaps],
+            "camera_model": CAMERA_MODEL,
+            "distortion_coeffs": [float(c) for c in coefficients],
+            "distortion_model": model,
+            "intrinsics": [float(lens.fx), float(lens.fy), float(lens.u0), float(lens.v0)],
+            "resolution": [int(rig.width), int(rig.height)],
+            "rostopic": topic,
+        }
+
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = rig.R, rig.T
+    chain = {
+        "cam0": camera(rig.left, 1, "/cam0/image_raw"),
+        "cam1": {"T_cn_cnm1": [[float(x) for x in row] for row in t], **camera(rig.right, 0, "/cam1/image_raw")},
+    }
+    return yaml.safe_dump(chain, sort_keys=False, default_flow_style=None)
