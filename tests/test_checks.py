@@ -43,6 +43,14 @@ def test_swapped_pair_is_flagged_and_its_ground_fit_rejected(pair):
     assert result.rig.pitch == Calibrator.load().predict(pair[1], pair[0]).rig.pitch  # the network's, unrefined
 
 
+def test_a_swapped_sequence_is_not_refined(pair):
+    fused, _ = Calibrator.load().predict_sequence([(pair[1], pair[0])] * 2, progress=False, refine=True)
+    assert (
+        not fused.diagnostics["refine"]["used"] and "swapped on 2 of 2 frames" in fused.diagnostics["refine"]["reason"]
+    )
+    assert any("swapped" in w for w in fused.warnings)
+
+
 def test_unrectified_pair_reports_the_vertical_offset(pair):
     rotated = np.asarray(Image.fromarray(pair[1]).rotate(2, resample=Image.BICUBIC))
     warnings, facts = pair_warnings(pair[0], rotated)

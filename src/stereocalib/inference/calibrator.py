@@ -652,6 +652,8 @@ class Calibrator:
         """
         from tqdm import tqdm
 
+        from stereocalib.inference.checks import looks_swapped
+
         items = list(pairs)
         if not items:
             raise StereocalibError("the sequence has no frames")
@@ -693,7 +695,11 @@ class Calibrator:
         elif self_calibrate:
             features = sequence_features(usable, progress, doffs)
             fused = self_calibrated(fused, features, known, constraints.get("square_pixels", False), progress)
-        if refine:  # with the disparity offset the drive measured, when it is clear (selfcal.DOFFS_REPORTED_PX)
+        swapped = sum(looks_swapped(c.diagnostics.get("checks", {})) for c in good)
+        if refine and 2 * swapped > len(good):  # its disparities are not depths: the geometry would fit noise
+            reason = f"left and right look swapped on {swapped} of {len(good)} frames: the disparities are not depths"
+            fused = fused.with_diagnostics(refine={"used": False, "reason": reason})
+        elif refine:  # with the disparity offset the drive measured, when it is clear (selfcal.DOFFS_REPORTED_PX)
             offset = fused.diagnostics.get("self_calibration", {}).get("disparity_offset_px", {})
             fused = sequence_refined(fused, usable, doffs + (offset["value"] if offset.get("significant") else 0.0))
         if doffs:
