@@ -59,8 +59,8 @@ def run(args) -> int:
     else:
         pairs = [(Path(args.images[0]), Path(args.images[1]))]
     for left, right in pairs:  # every size checked before anything is written (image headers only)
-        rectifier.check_size(image_size(left), f"{left}")
-        rectifier.check_size(image_size(right), f"{right}")
+        rectifier.rig.check_image_size(image_size(left), str(left))
+        rectifier.rig.check_image_size(image_size(right), str(right))
     out = Path(args.out)
     for left, right in tqdm(pairs, disable=args.quiet, file=sys.stderr, desc="rectify", unit="pair"):
         rectified = rectifier.pair(read_rgb(left), read_rgb(right))

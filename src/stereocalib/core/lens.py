@@ -370,6 +370,14 @@ class RawRig:
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "T", T)
 
+    def check_image_size(self, size: tuple[int, int], what: str) -> None:
+        """A one-line error unless an image of ``size`` (W, H) [px] is of the rig's size."""
+        if tuple(size) != (self.width, self.height):
+            raise StereocalibError(
+                f"{what} is {size[0]}x{size[1]} px but the calibration is for {self.width}x{self.height}: a "
+                "calibration of another camera mode or a resized image"
+            )
+
     @property
     def model(self) -> str:
         """The lens model both cameras share."""

@@ -30,12 +30,7 @@ def raw_pose(
     from tqdm import tqdm
 
     for path in (p for pair in pairs for p in pair):  # every size checked first, from the headers
-        size = image_size(path)
-        if size != (calib.width, calib.height):
-            raise StereocalibError(
-                f"{path} is {size[0]}x{size[1]} px but the calibration is for {calib.width}x{calib.height}: a "
-                "calibration of another camera mode or a resized image"
-            )
+        calib.check_image_size(image_size(path), str(path))
     frames = []
     for left, right in tqdm(pairs, disable=not progress, file=sys.stderr, desc="features", unit="pair"):
         frames.append(raw_features(*read_pair(left, right)))

@@ -43,22 +43,31 @@ def chain(rig: StereoRig, width: int | None = None, height: int | None = None) -
     if missing:
         raise StereocalibError(f"cannot write a Kalibr camchain.yaml: unknown {', '.join(missing)}")
 
-    def camera(overlaps: int, topic: str) -> dict:
+    camera = (rig.fx, rig.fy, rig.u0, rig.v0, [0.0] * 4, DISTORTION_MODEL, width, height)
+    t = np.eye(4)
+    t[0, 3] = -rig.baseline
+    return _chain(camera, camera, t)
+
+
+def _chain(cam0: tuple, cam1: tuple, t: np.ndarray) -> dict:
+    """The camchain dict of two cameras (fx, fy, u0, v0, distortion_coeffs, distortion_model, width, height) and
+    cam1's T_cn_cnm1 ``t`` (4x4)."""
+
+    def camera(values: tuple, overlaps: int, topic: str) -> dict:
+        fx, fy, u0, v0, coefficients, model, width, height = values
         return {
             "cam_overlaps": [overlaps],
             "camera_model": CAMERA_MODEL,
-            "distortion_coeffs": [0.0, 0.0, 0.0, 0.0],
-            "distortion_model": DISTORTION_MODEL,
-            "intrinsics": [float(rig.fx), float(rig.fy), float(rig.u0), float(rig.v0)],
+            "distortion_coeffs": [float(c) for c in coefficients],
+            "distortion_model": model,
+            "intrinsics": [float(fx), float(fy), float(u0), float(v0)],
             "resolution": [int(width), int(height)],
             "rostopic": topic,
         }
 
-    t = np.eye(4)
-    t[0, 3] = -rig.baseline
     return {
-        "cam0": camera(1, "/cam0/image_raw"),
-        "cam1": {"T_cn_cnm1": [[float(x) for x in row] for row in t], **camera(0, "/cam1/image_raw")},
+        "cam0": camera(cam0, 1, "/cam0/image_raw"),
+        "cam1": {"T_cn_cnm1": [[float(x) for x in row] for row in t], **camera(cam1, 0, "/cam1/image_raw")},
     }
 
 
@@ -190,25 +199,13 @@ def dumps_raw(rig) -> str:
     import yaml
 
     model = {"pinhole": "radtan", "radtan": "radtan", "fisheye": "equidistant"}[rig.model]  # pinhole: zeros
-
-    def camera(lens, overlaps: int, topic: str) -> dict:
+    cameras = []
+    for lens in (rig.left, rig.right):
         coefficients = list(lens.coefficients) or [0.0] * 4
         if len(coefficients) != 4:
             raise StereocalibError(f"a Kalibr camchain holds 4 distortion coefficients, the lens has {coefficients}")
-        return {
-            "cam_overlaps": [overlaps],
-            "camera_model": CAMERA_MODEL,
-            "distortion_coeffs": [float(c) for c in coefficients],
-            "distortion_model": model,
-            "intrinsics": [float(lens.fx), float(lens.fy), float(lens.u0), float(lens.v0)],
-            "resolution": [int(rig.width), int(rig.height)],
-            "rostopic": topic,
-        }
-
+        cameras.append((lens.fx, lens.fy, lens.u0, lens.v0, coefficients, model, rig.width, rig.height))
     t = np.eye(4)
     t[:3, :3], t[:3, 3] = rig.R, rig.T
-    chain = {
-        "cam0": camera(rig.left, 1, "/cam0/image_raw"),
-        "cam1": {"T_cn_cnm1": [[float(x) for x in row] for row in t], **camera(rig.right, 0, "/cam1/image_raw")},
-    }
+    chain = _chain(*cameras, t)
     return yaml.safe_dump(chain, sort_keys=False, default_flow_style=None)

@@ -29,20 +29,12 @@ class Rectifier:
         )  # fmt: skip
         self.rotations = rect["R1"], rect["R2"]
 
-    def check_size(self, size: tuple[int, int], what: str) -> None:
-        """A one-line error unless an image of ``size`` (W, H) [px] is of the rig's size."""
-        if tuple(size) != (self.rig.width, self.rig.height):
-            raise StereocalibError(
-                f"{what} is {size[0]}x{size[1]} px but the calibration is for {self.rig.width}x{self.rig.height}: "
-                "a calibration of another camera mode or a resized image"
-            )
-
     def pair(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A raw pair (H, W[, C] arrays of the rig's size) rectified (bilinear)."""
         import cv2
 
         out = []
         for image, (map_x, map_y), what in zip((left, right), self.maps, ("left image", "right image")):
-            self.check_size((image.shape[1], image.shape[0]), what)
+            self.rig.check_image_size((image.shape[1], image.shape[0]), what)
             out.append(cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
         return out[0], out[1]
