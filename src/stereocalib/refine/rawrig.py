@@ -164,12 +164,10 @@ def calibrate_raw(
         start = tuple(solved[n] for n in model.names)
         if moved < RESTART_TOLERANCE:
             break
-    k = problem.k
     covariance = covariance_of(intrinsic_information(problem, normal))
     spread = sandwich_covariance(problem, normal)
     variance = np.maximum(np.diag(covariance), np.diag(spread))
-    solved = {**fixed, **dict(zip(free, x[:k]))}
-    left_lens, right_lens, R, T = model.rig(tuple(solved[n] for n in model.names))
+    left_lens, right_lens, R, T = model.rig(start)  # the last round's solution
     sigma = dict.fromkeys(model.names, 0.0)
     for c, name in enumerate(free):
         sigma[name] = math.sqrt(variance[c]) if math.isfinite(variance[c]) and variance[c] >= 0 else math.inf
